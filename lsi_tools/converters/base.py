@@ -1,0 +1,78 @@
+"""What every converter shares: the chunk it yields, the CLI option helper, and the run that writes OUT.
+
+A converter is a frozen dataclass whose fields are its CLI options (declared with ``option``). Its
+``frames()`` yields ``FrameChunk``s (columns of many rows at once, never a Python object per pose), and
+``manifest()`` (called after ``frames()`` is exhausted) returns its part of dataset.json. Validation,
+image transfer and the atomic write happen once, in ``lsi_tools.io``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import pyarrow as pa
+
+from lsi_tools.errors import SourceLayoutError
+from lsi_tools.io import Dataset, ImageTransfer, write_dataset
+from lsi_tools.schema import build_frames
+
+
+@dataclass(frozen=True)
+class FrameChunk:
+    """Columns for n rows. ``image_sources`` are absolute source paths aligned with the rows (None where a
+    row has no image); ``columns['image_path']`` holds where each image goes inside OUT."""
+
+    columns: dict[str, Any]
+    image_sources: Sequence[Path | None] | None = None
+
+
+class Converter(Protocol):
+    def frames(self) -> Iterator[FrameChunk]: ...
+
+    def manifest(self) -> dict[str, Any]: ...
+
+
+def option(help: str, *, flag: str | None = None, choices: Sequence[str] | None = None,
+           positional: bool = False, repeat: bool = False, default: Any = dataclasses.MISSING) -> Any:
+    """A converter field that is also a CLI option. ``repeat`` collects ``--flag A --flag B`` into a tuple."""
+    meta = {"help": help, "flag": flag, "choices": choices, "positional": positional, "repeat": repeat}
+    if repeat and default is dataclasses.MISSING:
+        default = ()
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def inside_root(root: Path, rel: str, path: Path | str, line: int | str | None) -> Path:
+    """``root / rel`` if it stays inside root, else a SourceLayoutError naming the file that named it."""
+    root_r = root.resolve()
+    cand = (root / rel).resolve()
+    if cand != root_r and root_r not in cand.parents:
+        raise SourceLayoutError(path, line, f"a path inside the source root {root}", repr(rel))
+    return cand
+
+
+def run_conversion(conv: Converter, out: str | Path, *, images: str = "link", overwrite: bool = False,
+                   command: str | None = None, on_chunk: Callable[[int], None] | None = None) -> Dataset:
+    """Collect a converter's chunks, then validate and write OUT in one atomic step."""
+    tables, sources = [], []
+    for chunk in conv.frames():
+        t = build_frames(chunk.columns)
+        tables.append(t)
+        srcs = chunk.image_sources if chunk.image_sources is not None else [None] * t.num_rows
+        sources.extend(srcs)
+        if on_chunk is not None:
+            on_chunk(t.num_rows)
+    frames = pa.concat_tables(tables) if tables else build_frames({}, 0)
+    manifest = conv.manifest()
+    have = [i for i, s in enumerate(sources) if s is not None]
+    if images == "none" or not have:
+        frames = frames.set_column(frames.schema.get_field_index("image_path"), "image_path",
+                                   pa.nulls(frames.num_rows, pa.string()))
+        transfer = None
+    else:
+        dests = frames.column("image_path").to_pylist()
+        transfer = ImageTransfer([sources[i] for i in have], [dests[i] for i in have], images)
+    return write_dataset(out, frames, manifest, overwrite=overwrite, images=transfer, command=command)
