@@ -175,6 +175,19 @@ def cmd_split(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- lsi export
+@command("export")
+def cmd_export(args: argparse.Namespace) -> int:
+    from lsi_tools.export import export_dataset
+    from lsi_tools.io import read_dataset
+
+    written = export_dataset(read_dataset(args.out), args.format, args.dest, split=args.split,
+                             overwrite=args.overwrite)
+    for path in written:
+        out.print(f"wrote {path}")
+    return 0
+
+
 # --------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     from lsi_tools.converters import REGISTRY
@@ -199,6 +212,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", help="also check this named split")
     p.add_argument("--json", metavar="FILE", help="write the report as JSON")
     p.add_argument("--html", metavar="FILE", help="write the report as a self-contained HTML page")
+
+    p = sub.add_parser("export", help="write a dataset folder in another tool's format")
+    p.add_argument("out", metavar="OUT", type=Path)
+    p.add_argument("--format", required=True, choices=["posenet", "tum"])
+    p.add_argument("dest", metavar="DEST", type=Path)
+    p.add_argument("--split", help="export this named split (default: the source split where present)")
+    p.add_argument("--overwrite", action="store_true")
 
     p = sub.add_parser("split", help="make a named train/test split by capture location")
     p.add_argument("out", metavar="OUT", type=Path)
