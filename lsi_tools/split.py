@@ -180,7 +180,7 @@ def spatial_split(frames: pa.Table, test_fraction: float, min_gap: float, seed: 
     g_centre = np.stack([np.bincount(group, weights=loc.centre[:, k], minlength=n_groups) for k in range(3)], 1)
     g_centre /= g_count[:, None]
     cell_xy = np.floor(g_centre[:, :2] / size).astype(np.int64)
-    cell_z = np.floor(g_centre[:, 2] / (2 * FLOOR_DZ)).astype(np.int64)
+    cell_z = np.floor(g_centre[:, 2] / FLOOR_DZ).astype(np.int64)  # floors get cells of their own
     _, cell = np.unique(np.stack([cell_xy[:, 0], cell_xy[:, 1], cell_z], 1), axis=0, return_inverse=True)
     cell = cell.ravel()
     rng = np.random.default_rng(seed)

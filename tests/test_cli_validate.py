@@ -1,0 +1,107 @@
+"""`lsi validate`, `lsi schema` and the CLI contract (exit codes, one-line errors, no tracebacks)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from frames_factory import grid_frames, minimal_manifest
+
+from lsi_tools import io
+from lsi_tools.cli import main
+from lsi_tools.schema import schema_json
+
+
+def broken_dataset(tmp_path, frames: pa.Table, images_mode: str = "none"):
+    """Write a dataset folder by hand, skipping the writer's validation (as a foreign tool might)."""
+    root = tmp_path / "broken"
+    good = io.write_dataset(root, grid_frames(1, 1), minimal_manifest())
+    manifest = dict(good.manifest, images={"mode": images_mode, "count": 0})
+    (root / io.MANIFEST).write_text(json.dumps(manifest))
+    pq.write_table(frames, root / io.FRAMES)
+    return root
+
+
+def with_poses(q=None, t=None, n_loc=3):
+    return grid_frames(n_loc, 1, q=q, t=t)
+
+
+def test_valid_dataset_passes(tmp_path, capsys):
+    io.write_dataset(tmp_path / "ds", grid_frames(), minimal_manifest())
+    assert main(["validate", str(tmp_path / "ds")]) == 0
+    assert "poses-only dataset" in capsys.readouterr().err
+
+
+def test_non_unit_quaternion_names_row(tmp_path, capsys):
+    q = np.tile([1.0, 0, 0, 0], (3, 1))
+    q[2] = [0.9, 0, 0, 0]
+    assert main(["validate", str(broken_dataset(tmp_path, with_poses(q=q)))]) == 1
+    e = capsys.readouterr().err
+    assert "non-unit quaternion" in e and "row 2 image_id 's1/00002-cam0'" in e and "norm 0.9" in e
+
+
+def test_nan_names_row(tmp_path, capsys):
+    t = np.zeros((3, 3))
+    t[1, 2] = np.nan
+    assert main(["validate", str(broken_dataset(tmp_path, with_poses(t=t)))]) == 1
+    e = capsys.readouterr().err
+    assert "NaN or infinite" in e and "row 1 image_id 's1/00001-cam0'" in e
+
+
+def test_duplicate_id_names_rows(tmp_path, capsys):
+    f = grid_frames(3, 1)
+    ids = f.column("image_id").to_pylist()
+    ids[2] = ids[0]
+    f = f.set_column(0, "image_id", pa.array(ids))
+    assert main(["validate", str(broken_dataset(tmp_path, f))]) == 1
+    e = capsys.readouterr().err
+    assert "duplicate image_id" in e and "row 0" in e and "row 2" in e
+
+
+def test_missing_image_file_names_row(tmp_path, capsys):
+    f = grid_frames(2, 1)
+    f = f.set_column(f.schema.get_field_index("image_path"), "image_path",
+                     pa.array(["images/a.jpg", "images/b.jpg"]))
+    root = broken_dataset(tmp_path, f, images_mode="copy")
+    (root / "images").mkdir()
+    (root / "images" / "a.jpg").write_bytes(b"x")
+    assert main(["validate", str(root)]) == 1
+    e = capsys.readouterr().err
+    assert "image file missing" in e and "row 1 image_id 's1/00001-cam0' (images/b.jpg)" in e
+
+
+def test_wrong_column_type_is_an_error(tmp_path, capsys):
+    f = grid_frames(2, 1)
+    f = f.set_column(f.schema.get_field_index("world_from_cam_t"), "world_from_cam_t",
+                     pa.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], pa.list_(pa.float32())))
+    assert main(["validate", str(broken_dataset(tmp_path, f))]) == 1
+    assert "column 'world_from_cam_t' has type" in capsys.readouterr().err
+
+
+def test_not_a_dataset_is_one_line_exit_1(tmp_path, capsys):
+    assert main(["validate", str(tmp_path)]) == 1
+    e = capsys.readouterr().err
+    assert e.count("\n") == 1 and "dataset.json" in e and "Traceback" not in e
+
+
+def test_schema_json_command(capsys):
+    assert main(["schema", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == schema_json()
+
+
+def test_bad_usage_exits_2():
+    with pytest.raises(SystemExit) as e:
+        main(["split", "x", "--mode", "nonsense", "--name", "a"])
+    assert e.value.code == 2
+
+
+def test_console_script_help_runs():
+    r = subprocess.run([sys.executable, "-m", "lsi_tools.cli", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0
+    for name in ("convert", "split", "validate", "schema", "export"):
+        assert name in r.stdout
