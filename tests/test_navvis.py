@@ -53,11 +53,12 @@ def test_rig_and_ceiling_and_upright(tmp_path):
     np.testing.assert_allclose(rig["cameras"]["cam1"]["rig_from_cam_q"], [0.0, 1.0, 0.0, 0.0], atol=1e-12)
     assert rig["max_deviation_m"] < 1e-12
     # cam0 identity: optical axis = world z (straight up) -> ceiling; cam1 looks down -> not ceiling.
-    ceiling = dict(zip(ds.frames.column("camera_id").to_pylist(), ds.frames.column("is_ceiling").to_pylist(), strict=False))
+    ceiling = dict(zip(ds.frames.column("camera_id").to_pylist(), ds.frames.column("is_ceiling").to_pylist(),
+                       strict=True))
     assert ceiling == {"cam0": True, "cam1": False}
     assert convert(tmp_path / "src", tmp_path / "out2", "--ceiling-camera", "cam1") == 0
     ceiling = dict(zip(read_dataset(tmp_path / "out2").frames.column("camera_id").to_pylist(),
-                       read_dataset(tmp_path / "out2").frames.column("is_ceiling").to_pylist(), strict=False))
+                       read_dataset(tmp_path / "out2").frames.column("is_ceiling").to_pylist(), strict=True))
     assert ceiling == {"cam0": False, "cam1": True}
 
 
