@@ -37,9 +37,15 @@ class Converter(Protocol):
 
 
 def option(help: str, *, flag: str | None = None, choices: Sequence[str] | None = None,
-           positional: bool = False, repeat: bool = False, default: Any = dataclasses.MISSING) -> Any:
-    """A converter field that is also a CLI option. ``repeat`` collects ``--flag A --flag B`` into a tuple."""
-    meta = {"help": help, "flag": flag, "choices": choices, "positional": positional, "repeat": repeat}
+           positional: bool = False, repeat: bool = False, default: Any = dataclasses.MISSING,
+           type: Callable[[str], Any] | None = None) -> Any:
+    """A converter field that is also a CLI option. ``repeat`` collects ``--flag A --flag B`` into a tuple.
+
+    A field without a default becomes a required ``--flag`` (type ``Path`` unless ``type`` says otherwise);
+    ``type`` also overrides the type taken from the default (e.g. ``float`` for a default of ``None``).
+    """
+    meta = {"help": help, "flag": flag, "choices": choices, "positional": positional, "repeat": repeat,
+            "type": type}
     if repeat and default is dataclasses.MISSING:
         default = ()
     return dataclasses.field(default=default, metadata=meta)

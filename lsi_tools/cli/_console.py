@@ -1,0 +1,35 @@
+"""Consoles and progress bars shared by the command modules."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from contextlib import contextmanager
+
+from rich.console import Console
+
+err = Console(stderr=True, highlight=False, soft_wrap=True)
+out = Console(highlight=False, soft_wrap=True)
+
+
+@contextmanager
+def progress(args: argparse.Namespace, label: str, total: int | None = None):  # type: ignore[no-untyped-def]
+    """A rich progress bar on stderr, or nothing when stderr is not a terminal or --quiet is set.
+
+    Yields ``tick(n=1)``, to call as work gets done.
+    """
+    if getattr(args, "quiet", False) or not sys.stderr.isatty():
+        yield lambda n=1: None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=err, transient=True) as bar:
+        task = bar.add_task(label, total=total)
+        yield lambda n=1: bar.advance(task, n)
+
+
+def say(args: argparse.Namespace, msg: str) -> None:
+    """A status line on stderr, unless --quiet."""
+    if not getattr(args, "quiet", False):
+        err.print(msg)

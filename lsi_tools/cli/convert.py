@@ -1,0 +1,76 @@
+"""``lsi convert FORMAT ...``: one sub-command per entry of ``lsi_tools.converters.REGISTRY``.
+
+Options come from the converter dataclass's fields (declared with ``converters.base.option``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from lsi_tools.cli._console import progress, say
+
+
+def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        meta = f.metadata
+        if meta.get("positional"):
+            p.add_argument(f.name, metavar=f.name.upper(), type=Path, help=meta["help"])
+            continue
+        flag = meta.get("flag") or "--" + f.name.replace("_", "-")
+        kw: dict[str, Any] = {"dest": f.name, "help": meta["help"]}
+        if meta.get("repeat"):
+            kw.update(action="append", metavar="ID", default=None)
+        elif isinstance(f.default, bool):
+            kw.update(action="store_true", default=f.default)
+        elif f.default is dataclasses.MISSING:
+            kw.update(required=True, type=meta.get("type") or Path)
+        else:
+            kw.update(default=f.default, type=meta.get("type") or (type(f.default) if f.default is not None
+                                                                     else str))
+            if meta.get("choices"):
+                kw["choices"] = list(meta["choices"])
+            kw["help"] += f" (default: {f.default})"
+        p.add_argument(flag, **kw)
+    p.add_argument("out", metavar="OUT", type=Path, help="dataset folder to write")
+    p.add_argument("--images", choices=["link", "copy", "none"], default="link",
+                   help="how to bring images into OUT when the source has them (default: link)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from lsi_tools.converters import REGISTRY
+
+    p = sub.add_parser("convert", help="convert a source dataset into an lsi dataset folder")
+    fmt = p.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    for name, cls in REGISTRY.items():
+        fp = fmt.add_parser(name, help=(cls.__doc__ or "").strip().splitlines()[0])
+        _add_converter_options(fp, cls)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from lsi_tools.converters import REGISTRY, run_conversion
+
+    cls = REGISTRY[args.format]
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.init:
+            v = getattr(args, f.name)
+            kwargs[f.name] = tuple(v or ()) if f.metadata.get("repeat") else v
+    conv = cls(**kwargs)
+    with progress(args, f"converting {args.format}") as tick:
+        ds = run_conversion(conv, args.out, images=args.images, overwrite=args.overwrite, on_chunk=tick)
+    for note in ds.manifest.get("notes", []):
+        say(args, f"[yellow]{note}[/yellow]" if note.startswith("warning") else note)
+    c = ds.manifest["counts"]
+    imgs = ds.manifest["images"]
+    img_txt = f"{imgs['count']} images ({imgs['mode']})" if imgs["count"] else "poses only"
+    say(args, f"wrote {args.out}: {c['frames']} frames, {c['locations']} locations, "
+              f"{c['sequences']} sequence(s), {c['cameras']} cameras, {img_txt}")
+    return 0

@@ -1,0 +1,62 @@
+"""``lsi split OUT --name NAME --mode official|random|spatial``: a named split by capture location."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from lsi_tools.cli._console import err, out
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("split", help="make a named train/test split by capture location")
+    p.add_argument("out", metavar="OUT", type=Path)
+    p.add_argument("--name", required=True, help="split name (file splits/NAME.parquet)")
+    p.add_argument("--mode", required=True, choices=["official", "random", "spatial"])
+    p.add_argument("--test-fraction", type=float, default=0.2, help="share of locations in test (default 0.2)")
+    p.add_argument("--min-gap", type=float, default=2.0,
+                   help="spatial: metres between any train and any test location (default 2)")
+    p.add_argument("--region-size", type=float, default=None,
+                   help="spatial: side of the square test regions in metres (default max(10, 5*min-gap))")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--keep-ceiling", action="store_true", help="keep ceiling cameras in the split")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing split of that name")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from lsi_tools import split as sp
+    from lsi_tools.errors import OutputExistsError
+    from lsi_tools.io import read_dataset, split_path, write_split
+
+    if split_path(args.out, args.name).exists() and not args.overwrite:
+        raise OutputExistsError(split_path(args.out, args.name))
+    ds = read_dataset(args.out)
+    if args.mode == "official":
+        res = sp.official_split(ds.frames, keep_ceiling=args.keep_ceiling)
+    elif args.mode == "random":
+        res = sp.random_split(ds.frames, args.test_fraction, args.seed, keep_ceiling=args.keep_ceiling)
+    else:
+        res = sp.spatial_split(ds.frames, args.test_fraction, args.min_gap, args.seed,
+                               region_size=args.region_size, keep_ceiling=args.keep_ceiling)
+    path = write_split(args.out, args.name, res.image_ids, res.labels, res.info, overwrite=args.overwrite,
+                       frames=ds.frames)
+    if args.quiet:
+        return 0
+    a = res.info["achieved"]
+    imgs = ", ".join(f"{k} {v}" for k, v in a["images"].items())
+    locs = ", ".join(f"{k} {v}" for k, v in a["locations"].items())
+    dmin = a["min_train_test_distance_m"]
+    out.print(f"wrote {path}")
+    out.print(f"  images:    {imgs}")
+    out.print(f"  locations: {locs}  (test share {a['test_fraction_locations']:.3f})")
+    if dmin is not None:
+        out.print(f"  smallest train-test distance {dmin:.3f} m, median test-to-train "
+                  f"{a['median_test_to_train_distance_m']:.3f} m")
+    if a["ceiling_images_dropped"]:
+        out.print(f"  ceiling images left out: {a['ceiling_images_dropped']} (use --keep-ceiling to keep them)")
+    if a.get("within_tolerance") is False:
+        err.print(f"[yellow]warning[/]: test share {a['test_fraction_locations']:.3f} is more than "
+                  f"{a['fraction_tolerance']} from the requested {args.test_fraction}")
+    return 0
