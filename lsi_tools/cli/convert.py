@@ -37,7 +37,9 @@ def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
             kw["help"] += f" (default: {f.default})"
         p.add_argument(flag, **kw)
     p.add_argument("out", metavar="OUT", type=Path, help="dataset folder to write")
-    p.add_argument("--images", choices=["link", "copy", "none"], default="link",
+    # A converter whose own option is called --images (rig: the image list) names this flag differently.
+    p.add_argument(getattr(cls, "IMAGE_TRANSFER_FLAG", "--images"), dest="image_transfer",
+                   choices=["link", "copy", "none"], default="link",
                    help="how to bring images into OUT when the source has them (default: link)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
@@ -65,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
             kwargs[f.name] = tuple(v or ()) if f.metadata.get("repeat") else v
     conv = cls(**kwargs)
     with progress(args, f"converting {args.format}") as tick:
-        ds = run_conversion(conv, args.out, images=args.images, overwrite=args.overwrite, on_chunk=tick)
+        ds = run_conversion(conv, args.out, images=args.image_transfer, overwrite=args.overwrite, on_chunk=tick)
     for note in ds.manifest.get("notes", []):
         say(args, f"[yellow]{note}[/yellow]" if note.startswith("warning") else note)
     c = ds.manifest["counts"]
