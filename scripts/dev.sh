@@ -20,14 +20,16 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
     fi
 fi
 
+# The stamp holds a hash of pyproject.toml: any change to the dependencies reinstalls (mtimes are unreliable).
 stamp="$venv/.lsi-setup-done"
-if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     [ -x "$venv/bin/python" ] || "$py" -m venv "$venv"
     "$venv/bin/python" -m pip install -q --upgrade pip
     # torch first and pinned: this exact version is the local CPU build; anything else pulls CUDA wheels.
     "$venv/bin/python" -m pip install -q "torch==2.13.0"
     "$venv/bin/python" -m pip install -q -e ".[all,dev]" "torch==2.13.0"
-    touch "$stamp"
+    echo "$want" > "$stamp"
 fi
 
 case "$job" in
