@@ -7,6 +7,7 @@ datum (pyproj cannot convert a datum nobody stated).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,7 +40,9 @@ class Georef:
         return lat, lon, p[:, 2].copy()
 
 
+@functools.lru_cache(maxsize=16)
 def _transformer(crs: str, to_crs: bool = False) -> Any:
+    """Building a pyproj Transformer costs ~10 ms; a release converts hundreds of scans with one CRS."""
     from pyproj import CRS, Transformer
     from pyproj.exceptions import CRSError
 

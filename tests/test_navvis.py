@@ -182,3 +182,47 @@ def test_real_one_location_scan_and_two_scans(navvis_root, tmp_path):
     # The two scans share the root frame: their first cameras are metres apart, not kilometres.
     _, t = pose_arrays(both.frames)
     assert np.linalg.norm(t[both.frames.column("sequence").to_pylist().index(ONE_LOCATION_SCAN)] - t[0]) < 500
+
+
+def _tree_values(data: bytes):
+    """Ids and numbers through the standard library's element tree: the independent reference."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(data)
+    ids = [p.findtext("id").strip() for p in root]
+    vals = [[float(p.findtext(f"{g}/{a}")) for g, axes in (("translation", "xyz"), ("rotation", "wxyz"))
+             for a in axes] for p in root]
+    return ids, np.array(vals)
+
+
+@pytest.mark.parametrize("variant", ["as-written", "comment", "entity", "attribute", "crlf"])
+def test_fast_and_tree_tiers_agree(tmp_path, variant):
+    from lsi_tools.converters import navvis_xml
+
+    src = tiny_release(tmp_path / "src", n_loc=2)
+    path = src / "poses" / f"{SCAN}_poses.xml"
+    data = path.read_bytes()
+    data = {"as-written": data,
+            "comment": data.replace(b"<pose>", b"<!-- c --><pose>", 1),
+            "entity": data.replace(b"<id>00000-cam0</id>", b"<id>&#48;0000-cam0</id>"),
+            "attribute": data.replace(b"<pose>", b'<pose kind="a">', 1),
+            "crlf": data.replace(b"\n", b"\r\n")}[variant]
+    fast = navvis_xml._fast_poses(data)
+    # only the release's exact shape takes the fast tier; everything else must go through the tree
+    assert (fast is not None) == (variant in ("as-written", "crlf"))
+    ids, vals = _tree_values(data)
+    got = navvis_xml.read_poses(path, data)
+    assert got.ids == ids
+    np.testing.assert_array_equal(got.t, vals[:, :3])
+    np.testing.assert_array_equal(got.q, vals[:, 3:] / np.linalg.norm(vals[:, 3:], axis=1, keepdims=True))
+
+
+def test_real_release_takes_fast_tier_bit_exact(navvis_root):
+    from lsi_tools.converters import navvis_xml
+
+    data = (navvis_root / "poses" / f"{TUM_LSI_SCAN}_poses.xml").read_bytes()
+    fast = navvis_xml._fast_poses(data)
+    assert fast is not None
+    ids, vals = _tree_values(data)
+    assert fast[0] == ids
+    np.testing.assert_array_equal(fast[1], vals)

@@ -1,13 +1,19 @@
 """Readers of the NavVis Indoor Dataset XML files (``poses/<scan>_poses.xml``, ``geo-reference.xml``).
 
-The fast path parses with the standard library's C parser and checks the whole element sequence at
-once; only when that check fails does a slow walk run, to name the first offending element.
+Poses files are read in two tiers. The fast tier accepts a document only when it has exactly the
+release's layout: an optional XML declaration, ``<poses>``, ``<pose>`` blocks of the fixed shape,
+``</poses>``, and every ``<`` of the body inside one of those blocks (counted: 22 per block), no ``&``,
+ASCII only, no characters XML forbids. Such a document is well-formed XML of that layout, so nothing is lost
+by not building an element tree; its numbers are converted in one numpy call. Anything else (comments,
+entities, attributes, a typo) goes to the standard library's parser, which checks the element sequence at
+once and, when that fails, walks the poses to name the first offending element.
 """
 
 from __future__ import annotations
 
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,6 +26,25 @@ POSE_PATHS = ["", "id", "translation", "translation/x", "translation/y", "transl
               "rotation/w", "rotation/x", "rotation/y", "rotation/z"]
 NUMERIC = [3, 4, 5, 7, 8, 9, 10]  # offsets of x y z w x y z inside one pose's 11 elements
 ID_RE = re.compile(r"^(\d{5})-(cam\d+)$")
+_ALL_IDS_RE = re.compile(r"(?:\d{5}-cam\d+\n)*\d{5}-cam\d+")
+
+
+def _pose_pattern(capture: bool) -> bytes:
+    """One <pose> block of the release's exact shape; ``capture`` keeps the id and the seven numbers."""
+    text = rb"([^<&]*)" if capture else rb"[^<&]*"
+
+    def el(tag: bytes) -> bytes:
+        return rb"\s*<" + tag + b">" + text + b"</" + tag + b">"
+
+    return (rb"\s*<pose>" + el(b"id") + rb"\s*<translation>" + el(b"x") + el(b"y") + el(b"z")
+            + rb"\s*</translation>\s*<rotation>" + el(b"w") + el(b"x") + el(b"y") + el(b"z")
+            + rb"\s*</rotation>\s*</pose>")
+
+
+_POSE_RE = re.compile(_pose_pattern(capture=True))
+_HEAD_RE = re.compile(rb"(?:\xef\xbb\xbf)?(?:<\?xml[^<>&]*\?>)?\s*")
+_NOT_XML_CHAR_RE = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f]")
+_LT_PER_POSE = 22  # '<' characters in one <pose> block of the fixed shape
 SCAN_RE = re.compile(r"^\d{4}-\d{2}-\d{2}_\d{2}\.\d{2}\.\d{2}$")
 
 
@@ -75,9 +100,33 @@ def _locate_pose_error(path: Path, root: ET.Element) -> None:
     raise SourceLayoutError(path, None, "<pose> elements", "an unexpected layout")
 
 
+def _fast_poses(data: bytes) -> tuple[list[str], np.ndarray, np.ndarray] | None:
+    """(ids, (N, 7) values, (N, 8) raw texts) when the document has exactly the release's layout, else None."""
+    start, end = data.find(b"<poses>"), data.rfind(b"</poses>")
+    if start < 0 or end < start or _HEAD_RE.fullmatch(data, 0, start) is None or data[end + 8:].strip():
+        return None
+    body = data[start + 7:end]
+    fields = _POSE_RE.findall(body)
+    if (not fields or body.count(b"<") != _LT_PER_POSE * len(fields) or b"&" in body or not body.isascii()
+            or _NOT_XML_CHAR_RE.search(body)):
+        return None
+    try:
+        arr = np.array(fields, dtype=object)
+        values = arr[:, 1:].astype(np.float64)
+        ids = [b.decode("ascii").strip() for b in arr[:, 0]]
+    except (ValueError, UnicodeDecodeError):
+        return None  # the slow path names the offending element
+    return ids, values, arr
+
+
 def read_poses(path: Path, data: bytes | None = None) -> ScanPoses:
     """One ``<scan>_poses.xml``: ids, scan_from_cam quaternions (normalised) and camera centres."""
-    root = _parse(path, path.read_bytes() if data is None else data)
+    data = path.read_bytes() if data is None else data
+    fast = _fast_poses(data)
+    if fast is not None:
+        ids, values, raw = fast
+        return _finish_poses(path, ids, values, lambda i, k: repr(raw[i, 1 + k].decode("ascii").strip()))
+    root = _parse(path, data)
     if root.tag != "poses":
         raise SourceLayoutError(path, root.tag, "a <poses> root element", f"<{root.tag}>")
     elems = list(root.iter())[1:]
@@ -93,19 +142,25 @@ def read_poses(path: Path, data: bytes | None = None) -> ScanPoses:
     except (TypeError, ValueError):
         _locate_pose_error(path, root)
         raise  # unreachable: the walk raises
+    ids = [(texts[11 * i + 1] or "").strip() for i in range(n)]
+    return _finish_poses(path, ids, values, lambda i, k: repr((texts[11 * i + NUMERIC[k]] or "").strip()))
+
+
+def _finish_poses(path: Path, ids: list[str], values: np.ndarray, shown: Callable[[int, int], str]) -> ScanPoses:
+    """Checks shared by both tiers: finite values, id format, unique ids, unit quaternions."""
+    n = len(ids)
     finite = np.isfinite(values)
     if not finite.all():
         i, k = np.argwhere(~finite)[0]
-        raise SourceLayoutError(path, f"pose[{i}] (id {texts[11 * i + 1]!r})/{POSE_PATHS[NUMERIC[k]]}",
-                                "a finite number", repr(texts[11 * i + NUMERIC[k]].strip()))
-    ids = [(texts[11 * i + 1] or "").strip() for i in range(n)]
-    locs, cams = [], []
-    for i, s in enumerate(ids):
-        m = ID_RE.match(s)
-        if m is None:
-            raise SourceLayoutError(path, f"pose[{i}]/id", "an id like '00000-cam0'", repr(s))
-        locs.append(m.group(1))
-        cams.append(m.group(2))
+        raise SourceLayoutError(path, f"pose[{i}] (id {ids[i]!r})/{POSE_PATHS[NUMERIC[k]]}",
+                                "a finite number", shown(int(i), int(k)))
+    # One regex over all ids at once; the per-id loop only runs to name an offender.
+    if _ALL_IDS_RE.fullmatch("\n".join(ids)) is None:
+        for i, s in enumerate(ids):
+            if ID_RE.match(s) is None:
+                raise SourceLayoutError(path, f"pose[{i}]/id", "an id like '00000-cam0'", repr(s))
+    locs = [s[:5] for s in ids]
+    cams = [s[6:] for s in ids]
     if len(set(ids)) != n:
         seen: set[str] = set()
         for i, s in enumerate(ids):
