@@ -6,6 +6,7 @@ Findings are 'error' (the data is wrong: exit 1), 'warning' (worth a look) or 'i
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,10 +15,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from lsi_tools.errors import SourceLayoutError
+from lsi_tools.imagesize import image_size
 from lsi_tools.schema import COLUMNS_BY_NAME, FRAME_COLUMNS, MANIFEST_FIELDS, SCHEMA_VERSION, pose_arrays
 
 UNIT_TOL = 1e-6  # |norm(q) - 1| above this is not a unit quaternion
 MAX_LISTED = 20  # per check, list this many rows by name and count the rest
+REPORT_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -33,9 +37,17 @@ class Finding:
 
 @dataclass
 class Report:
+    """Findings plus report sections (format: lsi_tools.report) and the inputs of their figures.
+
+    ``plots`` holds arrays (positions, distances) that only the figures need; they stay out of the JSON.
+    """
+
     root: str
     findings: list[Finding] = field(default_factory=list)
-    sections: dict[str, Any] = field(default_factory=dict)
+    sections: list[dict[str, Any]] = field(default_factory=list)
+    plots: list[dict[str, Any]] = field(default_factory=list)
+    split: str | None = None
+    verdict: dict[str, Any] | None = None
 
     @property
     def errors(self) -> list[Finding]:
@@ -46,8 +58,11 @@ class Report:
         return not self.errors
 
     def to_json(self) -> dict[str, Any]:
-        return {"root": self.root, "ok": self.ok, "findings": [f.to_json() for f in self.findings],
-                **self.sections}
+        levels = [f.level for f in self.findings]
+        return {"lsi_report": REPORT_VERSION, "root": self.root, "split": self.split, "ok": self.ok,
+                "counts": {k: levels.count(k) for k in ("error", "warning", "info")},
+                "verdict": self.verdict, "findings": [f.to_json() for f in self.findings],
+                "sections": self.sections}
 
 
 def _rows_finding(level: str, code: str, what: str, rows: np.ndarray, ids: np.ndarray,
@@ -100,9 +115,9 @@ def check_frames(frames: pa.Table) -> list[Finding]:
     if neg.any():
         out.append(_rows_finding("error", "non-canonical-quaternion", "quaternion with w < 0 (not canonical)",
                                  neg, ids))
-    counts = pc.value_counts(frames.column("image_id"))
-    dup_vals = [v["values"].as_py() for v in counts if v["counts"].as_py() > 1]
-    if dup_vals:
+    if pc.count_distinct(frames.column("image_id")).as_py() != frames.num_rows:
+        counts = pc.value_counts(frames.column("image_id"))
+        dup_vals = [v["values"].as_py() for v in counts if v["counts"].as_py() > 1]
         dup_rows = np.flatnonzero(np.isin(ids, dup_vals))
         out.append(_rows_finding("error", "duplicate-image-id", "duplicate image_id", dup_rows, ids))
     for name, lo, hi in (("lat", -90.0, 90.0), ("lon", -180.0, 180.0)):
@@ -131,8 +146,25 @@ def check_manifest(manifest: dict[str, Any]) -> list[Finding]:
     return out
 
 
+_MODELS = {  # COLMAP camera model -> (number of params, number of focal lengths); cx, cy follow the focals
+    "SIMPLE_PINHOLE": (3, 1), "PINHOLE": (4, 2), "SIMPLE_RADIAL": (4, 1), "SIMPLE_RADIAL_FISHEYE": (4, 1),
+    "RADIAL": (5, 1), "RADIAL_FISHEYE": (5, 1), "OPENCV": (8, 2), "OPENCV_FISHEYE": (8, 2),
+    "FULL_OPENCV": (12, 2), "FOV": (5, 2), "THIN_PRISM_FISHEYE": (12, 2), "SIMPLE_DIVISION": (4, 1),
+    "DIVISION": (5, 2), "SIMPLE_FISHEYE": (3, 1), "FISHEYE": (4, 2), "EUCM": (6, 2),
+}
+
+
+def _escapes(rel: str) -> bool:
+    """Lexical test (links into a source tree are allowed, so no resolve()): absolute or climbing out."""
+    norm = os.path.normpath(rel)
+    return os.path.isabs(rel) or norm == ".." or norm.startswith(".." + os.sep)
+
+
 def check_images(frames: pa.Table, manifest: dict[str, Any], root: Path) -> list[Finding]:
-    """Referenced image files must exist; a poses-only dataset is reported as such, not failed."""
+    """Image files must exist, stay inside the folder, have a readable header and the size the table says.
+
+    Only the header is read (JPEG SOF / PNG IHDR). A poses-only dataset is reported as such, not failed.
+    """
     paths = frames.column("image_path")
     claimed = (manifest.get("images") or {}).get("mode", "none") != "none"
     if paths.null_count == len(paths):
@@ -143,26 +175,151 @@ def check_images(frames: pa.Table, manifest: dict[str, Any], root: Path) -> list
                         f"poses-only dataset: {frames.num_rows} frames without images (no image checks made)")]
     ids = frames.column("image_id").to_numpy(zero_copy_only=False)
     vals = paths.to_numpy(zero_copy_only=False)
-    missing = np.array([p is not None and not (root / p).is_file() for p in vals])
+    w = frames.column("width").to_numpy(zero_copy_only=False).astype(float)
+    h = frames.column("height").to_numpy(zero_copy_only=False).astype(float)
+    bad: dict[str, list[tuple[int, str]]] = {"outside": [], "missing": [], "unreadable": [], "size": []}
+    for r, p in enumerate(vals):  # file system work: one stat and one small read per image
+        if p is None:
+            continue
+        if _escapes(p):
+            bad["outside"].append((r, p))
+        elif not (root / p).is_file():
+            bad["missing"].append((r, p))
+        else:
+            try:
+                iw, ih = image_size(root / p)
+            except SourceLayoutError as e:
+                bad["unreadable"].append((r, f"{p}: {e.found or e.expected}"))
+                continue
+            if not (np.isnan(w[r]) or np.isnan(h[r])) and (iw, ih) != (w[r], h[r]):
+                bad["size"].append((r, f"{p} is {iw}x{ih}, frames.parquet says {w[r]:.0f}x{h[r]:.0f}"))
+    what = {"outside": ("image-path-outside", "image_path outside the dataset folder"),
+            "missing": ("missing-image", "image file missing"),
+            "unreadable": ("unreadable-image", "image header unreadable"),
+            "size": ("image-size-mismatch", "image size differs from width/height")}
     out = []
-    if missing.any():
-        detail = [str(vals[r]) for r in np.flatnonzero(missing)]
-        out.append(_rows_finding("error", "missing-image", "image file missing", missing, ids, detail))
-    n_null = paths.null_count
-    if n_null:
-        out.append(Finding("warning", "some-without-image", f"{n_null} frame(s) have no image_path"))
+    for key, (code, text) in what.items():
+        if bad[key]:
+            rows = np.array([r for r, _ in bad[key]])
+            out.append(_rows_finding("error", code, text, rows, ids, [d for _, d in bad[key]]))
+    if paths.null_count:
+        out.append(Finding("warning", "some-without-image", f"{paths.null_count} frame(s) have no image_path"))
     return out
 
 
-def validate_dataset(root: str | Path) -> Report:
-    """Integrity checks of a dataset folder (split and leakage analysis come on top of these)."""
+def check_intrinsics(frames: pa.Table) -> list[Finding]:
+    """camera_model, params and size must agree: param count, positive focals, principal point inside."""
+    model = frames.column("camera_model").to_numpy(zero_copy_only=False)
+    if frames.column("camera_model").null_count == len(model) and frames.column("params").null_count == len(model):
+        return []
+    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
+    params = frames.column("params").to_pylist()
+    w = frames.column("width").to_numpy(zero_copy_only=False).astype(float)
+    h = frames.column("height").to_numpy(zero_copy_only=False).astype(float)
+    bad: dict[str, list[tuple[int, str]]] = {"model": [], "count": [], "focal": [], "pp": []}
+    for r, (m, p) in enumerate(zip(model, params, strict=True)):  # one row per image, cheap checks
+        if m is None and p is None:
+            continue
+        if m not in _MODELS:
+            bad["model"].append((r, f"model {m!r} with params {p}"))
+            continue
+        n, nf = _MODELS[m]
+        if p is None or len(p) != n:
+            bad["count"].append((r, f"{m} needs {n} params, found {0 if p is None else len(p)}"))
+        elif not all(np.isfinite(p)) or min(p[:nf]) <= 0:
+            bad["focal"].append((r, f"{m} params {p}"))
+        elif np.isnan(w[r]) or np.isnan(h[r]) or not (0 < p[nf] < w[r] and 0 < p[nf + 1] < h[r]):
+            bad["pp"].append((r, f"cx {p[nf]:g}, cy {p[nf + 1]:g}, image {w[r]:.0f}x{h[r]:.0f}"))
+    what = {"model": ("unknown-camera-model", "camera_model unknown (expected a COLMAP model name)"),
+            "count": ("params-count", "wrong number of intrinsics params"),
+            "focal": ("bad-focal", "non-finite params or non-positive focal length"),
+            "pp": ("principal-point-outside", "principal point outside the image (or size unknown)")}
+    return [_rows_finding("error", what[k][0], what[k][1], np.array([r for r, _ in v]), ids, [d for _, d in v])
+            for k, v in bad.items() if v]
+
+
+def check_cameras(frames: pa.Table) -> list[Finding]:
+    """One camera_id within one sequence (one rig) is one physical camera: one model and image size.
+
+    Differing params are only a warning: some sources (Cambridge's NVM) give a focal length per image.
+    """
+    keys = ["sequence", "camera_id"]
+    out = []
+    for cols, level, what in ((["camera_model", "width", "height"], "error", "model or image size"),
+                              (["params"], "warning", "intrinsics params")):
+        t = frames.select(keys + cols)
+        if "params" in cols:  # lists cannot be grouped on: group on their text form
+            t = t.set_column(2, "params", pa.array([str(v) for v in t.column("params").to_pylist()]))
+        distinct = t.group_by(keys + cols).aggregate([]).group_by(keys).aggregate([([], "count_all")])
+        many = distinct.filter(pc.greater(distinct.column("count_all"), 1))
+        for row in many.to_pylist()[:MAX_LISTED]:
+            out.append(Finding(level, "inconsistent-camera" if level == "error" else "camera-params-vary",
+                               f"frames.parquet: camera {row['camera_id']!r} of sequence {row['sequence']!r} has "
+                               f"{row['count_all']} different {what}; one rig camera should have one"))
+    return out
+
+
+def overview_section(frames: pa.Table, manifest: dict[str, Any]) -> dict[str, Any]:
+    """Dataset-wide counts (the 'overview' section)."""
+    n = {c: len(pc.unique(frames.column(c))) for c in ("location_id", "sequence", "camera_id", "scene")}
+    ceiling = int(pc.sum(frames.column("is_ceiling")).as_py() or 0)
+    with_img = frames.num_rows - frames.column("image_path").null_count
+    rows = [["frames", frames.num_rows], ["locations", n["location_id"]], ["sequences", n["sequence"]],
+            ["cameras", n["camera_id"]], ["scenes", n["scene"]], ["ceiling images", ceiling],
+            ["frames with an image", with_img]]
+    georef = manifest.get("georef")
+    return {"id": "overview", "title": f"Dataset {manifest.get('name', '')!r}".strip(),
+            "text": [f"source format: {(manifest.get('source') or {}).get('format')}; "
+                     f"geo-referenced: {'yes, ' + str(georef.get('crs')) if georef else 'no'}"],
+            "tables": [{"title": "Counts", "columns": ["what", "count"], "rows": rows}],
+            "figures": [], "data": {r[0]: r[1] for r in rows}}
+
+
+def validate_dataset(root: str | Path, split: str | None = None) -> Report:
+    """Integrity checks of a dataset folder; with ``split``, also that split's checks and its leakage."""
     from lsi_tools.io import read_dataset
 
     ds = read_dataset(root)
-    report = Report(str(root))
+    report = Report(str(root), split=split)
     report.findings += check_manifest(ds.manifest)
     report.findings += check_frames(ds.frames)
-    if not any(f.code in ("missing-column", "column-type") for f in report.findings):
-        report.findings += check_images(ds.frames, ds.manifest, ds.root)
-    report.sections["counts"] = ds.manifest.get("counts", {})
+    if any(f.code in ("missing-column", "column-type") for f in report.findings):
+        return report  # nothing below can trust the columns
+    report.findings += check_images(ds.frames, ds.manifest, ds.root)
+    report.findings += check_intrinsics(ds.frames)
+    report.findings += check_cameras(ds.frames)
+    report.sections.append(overview_section(ds.frames, ds.manifest))
+    if split is None:
+        from lsi_tools.splitcheck import map_plot
+
+        report.plots.append(map_plot("overview", ds.frames, np.full(ds.frames.num_rows, "frames", dtype=object)))
+        return report
+    _split_and_leakage(report, ds.frames, ds.root, split)
     return report
+
+
+def _split_and_leakage(report: Report, frames: pa.Table, root: Path, name: str) -> None:
+    from lsi_tools import leakage
+    from lsi_tools.io import read_split
+    from lsi_tools.split import locations
+    from lsi_tools.splitcheck import check_split
+
+    table, info = read_split(root, name)
+    found, section, plots, labels = check_split(frames, table, info, name)
+    report.findings += found
+    report.sections.append(section)
+    report.plots += plots
+    if any(f.level == "error" for f in report.findings):
+        return  # leakage numbers on broken poses or a broken split would mislead
+    q, t = pose_arrays(frames)
+    loc = locations(frames)
+    cam = frames.column("camera_id").to_numpy(zero_copy_only=False).astype(str)
+    lk = leakage.analyse(q, t, cam, loc.row_loc, loc.centre, labels)
+    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
+    report.sections.append(leakage.to_section(lk, ids))
+    report.verdict = lk.verdict
+    report.plots.append({"section": "leakage", "kind": "hist", "values": lk.nearest.dist_m,
+                         "title": "Test image to nearest training image", "xlabel": "distance (m)",
+                         "mark": leakage.DUP_M})
+    level = "warning" if lk.verdict["level"] in ("high", "medium") else "info"
+    report.findings.append(Finding(level, f"leakage-{lk.verdict['level']}", lk.verdict["line"]))

@@ -3,32 +3,51 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from lsi_tools.cli._console import err, out
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("validate", help="check a dataset folder (exit 1 on errors)")
+    p = sub.add_parser("validate", help="check a dataset folder and a split's leakage (exit 1 on errors)",
+                       description="Integrity checks of a dataset folder; with --split, also the split's checks, "
+                       "its leakage (nearest training images, near-duplicates, pose-oracle and mean-pose "
+                       "baselines) and a verdict. Exit 1 on errors; warnings do not fail.")
     p.add_argument("out", metavar="OUT", type=Path)
-    p.add_argument("--split", help="also check this named split")
-    p.add_argument("--json", metavar="FILE", help="write the report as JSON")
-    p.add_argument("--html", metavar="FILE", help="write the report as a self-contained HTML page")
+    p.add_argument("--split", metavar="NAME", help="also check this named split and its leakage")
+    p.add_argument("--json", metavar="FILE", type=Path, help="write the report as JSON (the source of truth)")
+    p.add_argument("--html", metavar="FILE", type=Path,
+                   help="write the report as one self-contained HTML page with plots (needs matplotlib)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing report files")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from lsi_tools.errors import OutputExistsError
+    from lsi_tools.report import build_document, write_report
     from lsi_tools.validate import validate_dataset
 
-    report = validate_dataset(args.out)
+    for path in (args.json, args.html):
+        if path is not None and path.exists() and not args.overwrite:
+            raise OutputExistsError(path)  # before the work, not after it
+    report = validate_dataset(args.out, split=args.split)
     style = {"error": "red", "warning": "yellow", "info": "cyan"}
     for f in report.findings:
         err.print(f"[{style[f.level]}]{f.level}[/]: {f.message}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(report.to_json(), indent=2) + "\n")
+    if args.json or args.html:
+        doc = build_document(report, figures=args.html is not None or _have_matplotlib())
+        write_report(doc, json_path=args.json, html_path=args.html, overwrite=args.overwrite)
     n_err = len(report.errors)
     n_warn = sum(f.level == "warning" for f in report.findings)
     verdict = "FAILED" if n_err else "ok"
     out.print(f"{args.out}: {verdict} ({n_err} error(s), {n_warn} warning(s))")
+    for path in (args.json, args.html):
+        if path is not None:
+            out.print(f"wrote {path}")
     return 1 if n_err else 0
+
+
+def _have_matplotlib() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("matplotlib") is not None
