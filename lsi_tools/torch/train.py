@@ -1,0 +1,226 @@
+"""Training the reference regressor on cached backbone features, with model selection on a validation
+part carved from the *training* split by location (never on test).
+
+Positions are regressed in normalised units, ``(t - t_mean) / scale`` with the training split's mean
+centre and RMS spread (``dataset.pose_stats``), so ``beta`` in the loss weighs the quaternion error
+against a position error measured in spreads of the training trajectory, whatever the site's size.
+Each epoch every training image contributes one of its cached views (crops) chosen at random.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import torch
+
+from lsi_tools.errors import LsiError, OutputExistsError
+from lsi_tools.io import read_dataset, read_split
+from lsi_tools.schema import pose_arrays
+from lsi_tools.torch.dataset import pose_stats, select_split
+from lsi_tools.torch.features import BACKBONE, cached_features, load_backbone
+from lsi_tools.torch.model import ModelConfig, build_model, pose_loss
+
+MODEL_FORMAT = "lsi-pose-regressor/1"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    epochs: int = 60
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    beta: float = 1.0             # weight of the quaternion term (positions are normalised, see above)
+    val_fraction: float = 0.15    # share of training locations held out for model selection
+    val_min_gap: float | None = None  # metres between fit and validation locations (default: the split's)
+    views: int = 4                # cached crops per training image (view 0 = centre)
+    size: int = 256
+    crop: int = 224
+    seed: int = 0
+    workers: int = 0              # DataLoader workers for feature extraction
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> TrainConfig:
+        return TrainConfig(**{**d, "model": ModelConfig(**d["model"])})
+
+
+@dataclass
+class TrainResult:
+    model: torch.nn.Module
+    meta: dict[str, Any]      # everything saved beside the weights (config, stats, history, selection)
+
+
+def carve_validation(frames: pa.Table, split_table: pa.Table, fraction: float, min_gap: float, seed: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(fit ids, validation ids) from the split's train images: a spatial split of the training locations
+    (whole regions, locations within ``min_gap`` of validation dropped), so selection is not flattered by
+    neighbours of the validation images."""
+    from lsi_tools.split import spatial_split
+
+    rows = select_split(frames, split_table, ["train"])
+    res = spatial_split(frames.take(pa.array(rows)), fraction, min_gap, seed, keep_ceiling=True)
+    fit, val = res.image_ids[res.labels == "train"], res.image_ids[res.labels == "test"]
+    if len(fit) == 0 or len(val) == 0:
+        raise LsiError(f"carving a validation part ({fraction:g} of {len(rows)} training images, min gap "
+                       f"{min_gap:g} m) left {len(fit)} to fit and {len(val)} to validate: need both")
+    return fit, val
+
+
+def normalise(t: np.ndarray, stats: dict[str, Any]) -> np.ndarray:
+    return (t - np.asarray(stats["t_mean"])) / stats["scale"]
+
+
+def denormalise(t: np.ndarray, stats: dict[str, Any]) -> np.ndarray:
+    return t * stats["scale"] + np.asarray(stats["t_mean"])
+
+
+def predict(model: torch.nn.Module, feats: np.ndarray, stats: dict[str, Any], batch: int = 256
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """(q (N, 4) unit w >= 0, t (N, 3) metres) float64 world_from_cam for (N, 1280) features."""
+    from lsi_tools.geometry import quat_canonical
+
+    model.eval()
+    ts, qs = [], []
+    with torch.inference_mode():
+        for i in range(0, len(feats), batch):
+            t, q = model(torch.from_numpy(np.ascontiguousarray(feats[i:i + batch], np.float32)))
+            ts.append(t.double().numpy())
+            qs.append(q.double().numpy())
+    t = np.concatenate(ts) if ts else np.zeros((0, 3))
+    q = np.concatenate(qs) if qs else np.zeros((0, 4))
+    q = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
+    return quat_canonical(q), denormalise(t, stats)
+
+
+def _validate(model: torch.nn.Module, feats: np.ndarray, q: np.ndarray, t: np.ndarray,
+              stats: dict[str, Any]) -> dict[str, Any]:
+    from lsi_tools.leakage import pose_errors, summarise_errors
+
+    q_hat, t_hat = predict(model, feats, stats)
+    return summarise_errors(*pose_errors(q_hat, t_hat, q, t))
+
+
+def _epoch(model: torch.nn.Module, opt: torch.optim.Optimizer, feats: torch.Tensor, t: torch.Tensor,
+           q: torch.Tensor, cfg: TrainConfig, gen: torch.Generator) -> float:
+    model.train()
+    order = torch.randperm(len(feats), generator=gen)
+    view = torch.randint(0, feats.shape[1], (len(feats),), generator=gen)
+    total = 0.0
+    for i in range(0, len(order), cfg.batch_size):
+        idx = order[i:i + cfg.batch_size]
+        t_hat, q_hat = model(feats[idx, view[idx]])
+        loss = pose_loss(t_hat, q_hat, t[idx], q[idx], cfg.beta)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        total += float(loss) * len(idx)
+    return total / max(1, len(order))
+
+
+def fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray, val_q: np.ndarray,
+        val_t: np.ndarray, stats: dict[str, Any], cfg: TrainConfig,
+        on_epoch: Callable[[int, dict[str, Any]], None] | None = None) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """Adam on (N, views, D) features; keeps the epoch with the smallest validation median position
+    error (rotation breaks ties). Returns the selected model and the training history."""
+    torch.manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    model = build_model(cfg.model)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    ft = torch.from_numpy(np.ascontiguousarray(feats, np.float32))
+    tt = torch.from_numpy(normalise(t, stats).astype(np.float32))
+    qt = torch.from_numpy(q.astype(np.float32))
+    history, best, best_key, best_state = [], -1, (np.inf, np.inf), None
+    for epoch in range(cfg.epochs):
+        loss = _epoch(model, opt, ft, tt, qt, cfg, gen)
+        val = _validate(model, val_feats, val_q, val_t, stats)
+        row = {"epoch": epoch, "loss": loss, "val_median_position_m": val["median_position_m"],
+               "val_median_rotation_deg": val["median_rotation_deg"]}
+        history.append(row)
+        key = (val["median_position_m"], val["median_rotation_deg"])
+        if key < best_key:
+            best, best_key, best_state = epoch, key, copy.deepcopy(model.state_dict())
+        if on_epoch is not None:
+            on_epoch(epoch, row)
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    model.eval()
+    return model, {"history": history, "best_epoch": best,
+                   "val": _validate(model, val_feats, val_q, val_t, stats)}
+
+
+def train_regressor(root: str | Path, split_name: str, cfg: TrainConfig = TrainConfig(),
+                    backbone: Callable[[], torch.nn.Module] = load_backbone,
+                    on_image: Callable[[int], None] | None = None,
+                    on_epoch: Callable[[int, dict[str, Any]], None] | None = None) -> TrainResult:
+    """Features of the split's train images (cached), a validation part carved from them, and training."""
+    t0 = time.perf_counter()
+    root = Path(root)
+    ds = read_dataset(root)
+    split_table, info = read_split(root, split_name)
+    stats = pose_stats(ds.frames, split_table)
+    gap = cfg.val_min_gap if cfg.val_min_gap is not None else float(info.get("params", {}).get("min_gap_m", 0.0))
+    fit_ids, val_ids = carve_validation(ds.frames, split_table, cfg.val_fraction, gap, cfg.seed)
+    ids, feats = cached_features(root, split_name, ["train"], cfg.views, cfg.size, cfg.crop, cfg.seed,
+                                 backbone, cfg.workers, on_image)
+    t1 = time.perf_counter()
+    pos = {k: i for i, k in enumerate(ids.tolist())}
+    fi = np.asarray([pos[k] for k in fit_ids.tolist()])
+    vi = np.asarray([pos[k] for k in val_ids.tolist()])
+    rows = select_split(ds.frames, split_table, ["train"])
+    q_all, t_all = pose_arrays(ds.frames.take(pa.array(rows)))  # same order as ids (frames order)
+    model, hist = fit(feats[fi], q_all[fi], t_all[fi], feats[vi, 0], q_all[vi], t_all[vi], stats, cfg, on_epoch)
+    t2 = time.perf_counter()
+    meta = {"format": MODEL_FORMAT, "backbone": BACKBONE, "split": split_name, "config": cfg.to_dict(),
+            "stats": stats, "n_fit": int(len(fi)), "n_val": int(len(vi)), "val_min_gap_m": gap, **hist,
+            "seconds": {"features": t1 - t0, "training": t2 - t1, "total": t2 - t0}}
+    return TrainResult(model, meta)
+
+
+def save_model(path: str | Path, result: TrainResult, overwrite: bool = False) -> Path:
+    """Weights plus metadata in one torch file, written atomically; refuses to replace unless asked."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise OutputExistsError(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    try:
+        torch.save({"meta": result.meta, "state_dict": result.model.state_dict()}, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_model(path: str | Path) -> TrainResult:
+    path = Path(path)
+    if not path.is_file():
+        raise LsiError(f"{path}: no such model file (make one with 'lsi train')")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many kinds for a file that is not one of its own
+        raise LsiError(f"{path}: not a model written by 'lsi train' ({type(e).__name__})") from None
+    meta = blob.get("meta", {}) if isinstance(blob, dict) else {}
+    if meta.get("format") != MODEL_FORMAT:
+        raise LsiError(f"{path}: expected a model of format {MODEL_FORMAT}, found {meta.get('format')!r}")
+    cfg = TrainConfig.from_dict(meta["config"])
+    model = build_model(cfg.model)
+    model.load_state_dict(blob["state_dict"])
+    model.eval()
+    return TrainResult(model, meta)
+
+
+__all__ = ["TrainConfig", "TrainResult", "carve_validation", "fit", "load_model", "predict",
+           "save_model", "train_regressor"]
