@@ -115,10 +115,10 @@ class RigCapture:
         if not len(keep):
             raise LsiError(f"{self.images}: no image has a pose: all {len(query)} are outside the trajectory "
                            f"{self.trajectory} or in gaps longer than {self.max_gap_ms:g} ms")
-        files = {"rig": _sha256(Path(self.rig)), "trajectory": _sha256(Path(self.trajectory)),
-                 **{f"images/{i}": _sha256(f) for i, f in enumerate(imgs.files)}}
-        if geo is not None:
-            files["georef"] = _sha256(Path(self.georef))  # type: ignore[arg-type]
+        # keyed "<role>:<path>" (the inputs need not share a folder)
+        inputs = [("rig", Path(self.rig)), ("trajectory", Path(self.trajectory)),
+                  *(("images", f) for f in imgs.files), *([("georef", Path(self.georef))] if self.georef else [])]
+        files = {f"{role}:{p}": _sha256(p) for role, p in inputs}
         self._state.update(rig=rig, traj=traj, geo=geo, seq=seq, notes=notes, files=files, left=left,
                            root=imgs.root, counts={"listed": len(query), "kept": len(keep)})
         existing = _existing(imgs.root, imgs.rel_path[keep])
