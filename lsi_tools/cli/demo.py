@@ -1,8 +1,9 @@
-"""``lsi demo [DIR]``: the main job end to end on data that needs no download.
+"""``lsi demo [DIR]``: the whole job end to end on a synthetic capture that needs no download.
 
-Until the synthetic capture lands, the demo runs on the TUM-LSI poses and geo-reference shipped beside the
-repository (``../shared/data/navvis-indoor``, or ``--source``): convert -> official and spatial splits ->
-validate. Every stage is the same function the individual commands call.
+synth -> convert (NavVis layout, and the same capture as a rig capture) -> compare with the ground truth
+-> official and spatial splits -> validate each split with its HTML + JSON report. Every stage is the
+same command a user would type (run through ``lsi_tools.cli.main``), printed before it runs.
+Training and evaluating the reference regressor are not part of the demo yet.
 """
 
 from __future__ import annotations
@@ -11,40 +12,56 @@ import argparse
 from pathlib import Path
 
 from lsi_tools.cli._console import out
+from lsi_tools.cli.synth import add_capture_options
 
-_REPO = Path(__file__).resolve().parents[2]
-_DEFAULT_SOURCE = _REPO.parent / "shared" / "data" / "navvis-indoor"
+SPLITS = (("official", ["--mode", "official"]), ("spatial-2m", ["--mode", "spatial", "--min-gap", "2"]))
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="run convert -> split -> validate on data that needs no download")
+    p = sub.add_parser("demo", help="synth -> convert -> split -> validate -> report, from nothing",
+                       description="Render a small synthetic TUM-LSI-style capture into DIR, convert it, make "
+                       "the official and a spatial split, and validate both with HTML reports.")
     p.add_argument("dir", metavar="DIR", type=Path, nargs="?", default=Path("demo"),
                    help="working folder (default: ./demo)")
-    p.add_argument("--source", type=Path, default=_DEFAULT_SOURCE,
-                   help=f"NavVis Indoor release to convert (default: {_DEFAULT_SOURCE})")
+    add_capture_options(p)
     p.add_argument("--overwrite", action="store_true", help="replace results of an earlier demo in DIR")
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def _step(argv: list[str]) -> int:
     from lsi_tools.cli import main
-    from lsi_tools.errors import LsiError
 
-    if not (args.source / "geo-reference.xml").is_file():
-        raise LsiError(f"{args.source}: no NavVis Indoor release here (geo-reference.xml missing); "
-                       "pass --source SRC")
-    ds = args.dir / "tum-lsi"
+    out.print(f"[bold]$ lsi {' '.join(argv)}[/bold]")
+    return main(argv)
+
+
+def run(args: argparse.Namespace) -> int:
+    from lsi_tools.synth.check import compare_to_ground_truth
+
+    d: Path = args.dir
+    cap, ds, rig_ds = d / "capture", d / "dataset", d / "dataset-rig"
     ow = ["--overwrite"] if args.overwrite else []
-    steps = [
-        ["convert", "navvis-indoor", str(args.source), str(ds), *ow],
-        ["split", str(ds), "--name", "official", "--mode", "official", *ow],
-        ["split", str(ds), "--name", "spatial-2m", "--mode", "spatial", "--min-gap", "2", *ow],
-        ["validate", str(ds)],
-    ]
-    for step in steps:
-        out.print(f"[bold]$ lsi {' '.join(step)}[/bold]")
-        rc = main(step)
+    w, h = args.image_size
+    rc = _step(["synth", str(cap), "--locations", str(args.locations), "--image-size", f"{w}x{h}",
+                "--seed", str(args.seed), *ow])
+    rc = rc or _step(["convert", "navvis-indoor", str(cap), str(ds), *ow])
+    rc = rc or _step(["convert", "rig", "--rig", str(cap / "rig.yaml"), "--trajectory", str(cap / "trajectory.txt"),
+                      "--images", str(cap / "images.txt"), "--georef", str(cap / "georef.yaml"), str(rig_ds), *ow])
+    if rc:
+        return rc
+    for name, path in (("navvis-indoor", ds), ("rig", rig_ds)):
+        c = compare_to_ground_truth(cap, path)
+        out.print(f"  {name} vs ground truth: {c['frames']} frames, largest error "
+                  f"{c['max_position_error_m']:.1e} m, {c['max_rotation_error_deg']:.1e} deg")
+    reports = []
+    for name, mode in SPLITS:
+        rc = _step(["split", str(ds), "--name", name, *mode, *ow])
+        html, js = d / f"report-{name}.html", d / f"report-{name}.json"
+        rc = rc or _step(["validate", str(ds), "--split", name, "--html", str(html), "--json", str(js), *ow])
         if rc:
             return rc
-    out.print(f"demo done: dataset in {ds}")
+        reports.append(html)
+    out.print(f"demo done in {d}: capture {cap}, dataset {ds}")
+    for html in reports:
+        out.print(f"  report: {html.resolve()}")
     return 0

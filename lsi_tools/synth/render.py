@@ -1,0 +1,134 @@
+"""Ray-cast rendering of the synthetic floor with open3d's CPU ``RaycastingScene``.
+
+Pixel (u, v) of a stored image (column u, row v, pixel centres at +0.5) looks along the camera-frame
+direction ((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1), rotated into the world by world_from_cam. That
+direction has unit z, so the hit distance open3d returns is the z-depth of the hit in the camera frame.
+
+Shading: a head-light Lambert term (the trolley carries the light, as a flash would), a mild distance
+fall-off, and per-material colour: flat walls, tiled floors coloured by region, a ceiling with a tile grid
+and light panels (which glow, unshaded), procedural posters and wooden doors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lsi_tools.errors import MissingExtraError
+from lsi_tools.geometry import quat_to_matrix
+from lsi_tools.synth import scene as sc
+
+
+def _open3d():  # type: ignore[no-untyped-def]
+    try:
+        import open3d as o3d
+    except ImportError:
+        raise MissingExtraError("open3d", "3d") from None
+    return o3d
+
+
+def camera_rays(q_world_from_cam: np.ndarray, centres: np.ndarray, params: np.ndarray, width: int,
+                height: int) -> np.ndarray:
+    """(C * H * W, 6) float32 rays (origin, direction) for C cameras, rows of each image in order."""
+    fx, fy, cx, cy = params
+    v, u = np.mgrid[0:height, 0:width]
+    d_cam = np.stack([(u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, np.ones_like(u, dtype=np.float64)], axis=-1)
+    rot = quat_to_matrix(q_world_from_cam)                          # (C, 3, 3)
+    d_world = np.einsum("cij,hwj->chwi", rot, d_cam).reshape(-1, 3)
+    origins = np.repeat(np.asarray(centres, dtype=np.float64), width * height, axis=0)
+    return np.concatenate([origins, d_world], axis=1).astype(np.float32)
+
+
+@dataclass
+class Renderer:
+    scene: sc.Scene
+
+    def __post_init__(self) -> None:
+        o3d = _open3d()
+        self._rc = o3d.t.geometry.RaycastingScene()
+        self._rc.add_triangles(o3d.core.Tensor(self.scene.vertices.astype(np.float32)),
+                               o3d.core.Tensor(self.scene.faces.astype(np.uint32)))
+        self._normals = self.scene.normals.astype(np.float32)
+
+    def cast(self, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(hit distance along each ray's direction, inf on a miss; triangle index, -1 on a miss)."""
+        o3d = _open3d()
+        ans = self._rc.cast_rays(o3d.core.Tensor(rays))
+        t = ans["t_hit"].numpy()
+        prim = ans["primitive_ids"].numpy().astype(np.int64)
+        prim[~np.isfinite(t)] = -1
+        return t, prim
+
+    def render(self, q_world_from_cam: np.ndarray, centres: np.ndarray, params: np.ndarray, width: int,
+               height: int) -> tuple[np.ndarray, np.ndarray]:
+        """(C, H, W, 3) uint8 images and (C, H, W) float32 z-depth (inf where nothing was hit)."""
+        rays = camera_rays(q_world_from_cam, centres, params, width, height)
+        t, prim = self.cast(rays)
+        rgb = self.shade(rays, t, prim)
+        c = len(np.asarray(q_world_from_cam).reshape(-1, 4))
+        return rgb.reshape(c, height, width, 3), t.reshape(c, height, width)
+
+    def shade(self, rays: np.ndarray, t: np.ndarray, prim: np.ndarray) -> np.ndarray:
+        s = self.scene
+        out = np.zeros((len(t), 3), dtype=np.float32)
+        hit = np.flatnonzero(prim >= 0)
+        f = prim[hit]
+        d = rays[hit, 3:]
+        th = t[hit]
+        p = rays[hit, :3] + d * th[:, None]
+        col = s.rgb[f].copy()
+        mat = s.material[f]
+        glow = np.zeros(len(f), dtype=bool)
+        self._floor(col, mat == sc.FLOOR, p)
+        glow |= self._ceiling(col, mat == sc.CEILING, p)
+        self._textured(col, mat, f, p)
+        d_len = np.linalg.norm(d, axis=1)
+        lambert = np.abs(np.einsum("ij,ij->i", self._normals[f], d)) / d_len
+        light = (0.35 + 0.65 * lambert) / (1.0 + 0.004 * (th * d_len) ** 2)
+        light[glow] = 1.0
+        out[hit] = col * light[:, None]
+        return (np.clip(out, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+    def _floor(self, col: np.ndarray, sel: np.ndarray, p: np.ndarray) -> None:
+        q = p[sel]
+        region = sc.cell_region(self.scene.region, q[:, :2].astype(np.float64))
+        tile = (np.floor(q[:, 0] / 0.5) + np.floor(q[:, 1] / 0.5)) % 2
+        col[sel] = sc.FLOOR_RGB[region] * np.where(tile > 0, 0.86, 1.0)[:, None]
+
+    def _ceiling(self, col: np.ndarray, sel: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Tile grid lines and light panels; returns which of ALL hits glow."""
+        q = p[sel]
+        gx, gy = q[:, 0] / 0.6, q[:, 1] / 0.6
+        line = (gx - np.floor(gx) < 0.05) | (gy - np.floor(gy) < 0.05)
+        panel = (np.floor(gx) % 4 == 0) & (np.floor(gy) % 3 == 1) & ~line
+        c = col[sel]
+        c[line] *= 0.65
+        c[panel] = 1.0
+        col[sel] = c
+        glow = np.zeros(len(col), dtype=bool)
+        glow[np.flatnonzero(sel)[panel]] = True
+        return glow
+
+    def _textured(self, col: np.ndarray, mat: np.ndarray, f: np.ndarray, p: np.ndarray) -> None:
+        s = self.scene
+        sel = np.flatnonzero((mat == sc.POSTER) | (mat == sc.DOOR))
+        if not len(sel):
+            return
+        ff = f[sel]
+        rel = p[sel] - s.tex_o[ff]
+        a = np.clip(np.einsum("ij,ij->i", rel, s.tex_u[ff]), 0.0, 0.9999)
+        b = np.clip(np.einsum("ij,ij->i", rel, s.tex_v[ff]), 0.0, 0.9999)
+        poster = mat[sel] == sc.POSTER
+        th, tw = s.posters.shape[1:3]
+        ps = sel[poster]
+        col[ps] = s.posters[s.tex_id[ff[poster]], ((1.0 - b[poster]) * th).astype(np.int64).clip(0, th - 1),
+                            (a[poster] * tw).astype(np.int64)]
+        dr = sel[~poster]
+        ad, bd = a[~poster], b[~poster]
+        grain = 0.85 + 0.15 * np.sin(ad * 44.0 + 3.0 * np.sin(bd * 9.0))
+        frame = (ad < 0.06) | (ad > 0.94) | (bd > 0.96)
+        c = col[dr] * np.where(frame, 0.55, grain)[:, None]
+        handle = (ad - 0.86) ** 2 + ((bd - 0.48) * 0.45) ** 2 < 0.0016
+        c[handle] = (0.85, 0.85, 0.8)
+        col[dr] = c
