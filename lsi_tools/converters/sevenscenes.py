@@ -66,6 +66,24 @@ def depth_from_rgb() -> tuple[np.ndarray, np.ndarray]:
     return invert(matrix_to_quat(rot), RGB_FROM_DEPTH_T)
 
 
+def nearest_rotations(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest rotation to each (3, 3) block and max |entry change|, like geometry.orthonormalize.
+
+    Three Newton-Schulz steps ``X <- X (3I - X^T X) / 2`` converge to the orthogonal polar factor (the
+    nearest orthogonal matrix) quadratically from blocks this close to orthonormal, several times faster
+    than a batched SVD; any block that has not converged to 1e-12, or is a reflection, goes through the SVD.
+    """
+    x = m.copy()
+    for _ in range(3):
+        x = 1.5 * x - 0.5 * (x @ (np.swapaxes(x, 1, 2) @ x))
+    resid = np.abs(np.swapaxes(x, 1, 2) @ x - np.eye(3)).max(axis=(1, 2))
+    slow = ~(resid < 1e-12) | ~(np.linalg.det(m) > 0)
+    dev = np.abs(m - x).max(axis=(1, 2))
+    if slow.any():
+        x[slow], dev[slow] = orthonormalize(m[slow])
+    return x, dev
+
+
 def read_split_file(path: Path) -> list[tuple[str, int]]:
     """[(seq-XX, line)] of a TrainSplit/TestSplit file; blank lines are skipped."""
     out = []
@@ -149,7 +167,8 @@ class SevenScenes:
                 raise SourceLayoutError(sdir / seq, None, "frame-XXXXXX.pose.txt files", "none")
             seq_col += [seq] * len(frames)
             stems += frames
-            paths += [os.path.join(sdir, seq, f + POSE_SUFFIX) for f in frames]
+            base = f"{sdir}/{seq}/"
+            paths += [base + f + POSE_SUFFIX for f in frames]
             have_color += [f + ".color.png" in names for f in frames]
             have_depth += [f + ".depth.png" in names for f in frames]
         mats = matrix_files(read_all(paths), paths, 4, 4)
@@ -161,7 +180,7 @@ class SevenScenes:
         if (bottom > 1e-9).any():
             i = int(np.argmax(bottom > 1e-9))
             raise SourceLayoutError(paths[i], 4, "the last row 0 0 0 1", " ".join(f"{v:g}" for v in mats[i, 3]))
-        rot, dev = orthonormalize(mats[:, :3, :3])
+        rot, dev = nearest_rotations(mats[:, :3, :3])
         worst = int(np.argmax(dev))
         if dev[worst] > MAX_DEVIATION:
             raise SourceLayoutError(paths[worst], None, f"a rotation block (orthonormal within {MAX_DEVIATION:g})",
@@ -179,7 +198,10 @@ class SevenScenes:
         n = len(stems)
         rel = [f"{s}/{f}" for s, f in zip(seq_col, stems, strict=True)]
         ids = [f"{scene}/{r}" for r in rel]
-        sources = [sdir / f"{r}.color.png" if c else None for r, c in zip(rel, have_color, strict=True)]
+        # Plain strings, not Path objects: 43,000 Path constructions cost more than parsing the poses, and
+        # io only hands each source to os/shutil functions that take either.
+        base = f"{sdir}/"
+        sources: list[Any] = [base + r + ".color.png" if c else None for r, c in zip(rel, have_color, strict=True)]
         # Depth stays in the source tree (only images are transferred into OUT): an absolute path, which
         # joins correctly onto the dataset folder.
         depth_root = str(sdir.resolve())
@@ -216,6 +238,7 @@ class SevenScenes:
                 "doc": ("raw: world_from_cam is pose.txt (the depth sensor), orthonormalised" if self.poses == "raw"
                         else "rgb: world_from_cam = pose.txt * depth_from_rgb (kapture 1.1.12 Kinect extrinsics)"),
                 "depth_from_rgb": {"q_wxyz": q[0].tolist(), "t": t[0].tolist()},
+                "max_orthonormal_deviation": s["deviation"][0], "max_deviation_file": s["deviation"][1],
             },
             "intrinsics": {"model": "PINHOLE", "focal": self.focal, "principal_point": [WIDTH / 2, HEIGHT / 2]},
             "depth": "depth_path is the absolute path of the source .depth.png (depth is not copied into OUT)",

@@ -1,0 +1,160 @@
+"""7-Scenes conversion: ``lsi convert 7scenes`` vs kapture's 7-Scenes importer vs just reading the bytes.
+
+Generates (once, under benchmarks/_work/) a full-size 7-Scenes pose tree: the seven scenes with the real
+sequence numbers, frame counts and split files (43,000 frames), each ``pose.txt`` in the release's format
+(CRLF, tabs, 7 decimals, 3-digit exponents). Colour and depth files exist but are empty: kapture's importer
+needs their names, neither tool reads their pixels here.
+
+Timed, on the same tree in the same run:
+- read: ``open(...).read()`` of every pose.txt, paths known in advance (the floor for any converter);
+- lsi: ``run_conversion(SevenScenes(SRC), OUT, images='none')``: listing, parsing, orthonormalising,
+  validating and writing frames.parquet + dataset.json;
+- kapture: ``import_7scenes`` (kapture 1.1.12) per scene with images skipped and its depth-map conversion
+  loop disabled (its ``tqdm`` is replaced by an empty iterator; that loop decodes and re-registers every
+  depth PNG, work lsi does not do), so what remains is its walk, pose reading and kapture writing.
+lsi and read are the best of 3 runs; kapture runs once (it is slow, so its noise is relative small).
+The centres kapture writes are checked against lsi's for one scene.
+Run: .venv/bin/python benchmarks/bench_7scenes.py
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+WORK = Path(__file__).resolve().parent / "_work"
+TREE = WORK / "7scenes_full"
+# scene: (train sequences, test sequences, frames per sequence) as released.
+LAYOUT = {
+    "chess": ((1, 2, 4, 6), (3, 5), 1000), "fire": ((1, 2), (3, 4), 1000), "heads": ((2,), (1,), 1000),
+    "office": ((1, 3, 4, 5, 8, 10), (2, 6, 7, 9), 1000), "pumpkin": ((2, 3, 6, 8), (1, 7), 1000),
+    "redkitchen": ((1, 2, 5, 7, 8, 11, 13), (3, 4, 6, 12, 14), 1000), "stairs": ((2, 3, 5, 6), (1, 4), 500),
+}
+
+
+def c_exp(v: float) -> str:
+    mant, exp = f"{v:.7e}".split("e")
+    return f"{mant}e{int(exp):+04d}"
+
+
+def generate() -> int:
+    marker = TREE / ".complete"
+    if marker.is_file():
+        return int(marker.read_text())
+    from scipy.spatial.transform import Rotation
+
+    shutil.rmtree(TREE, ignore_errors=True)
+    rng = np.random.default_rng(0)
+    total = 0
+    for scene, (train, test, n) in LAYOUT.items():
+        sdir = TREE / scene
+        sdir.mkdir(parents=True)
+        for name, seqs in (("TrainSplit.txt", train), ("TestSplit.txt", test)):
+            (sdir / name).write_bytes("".join(f"sequence{k}\r\n" for k in seqs).encode())
+        for seq in (*train, *test):
+            d = sdir / f"seq-{seq:02d}"
+            d.mkdir()
+            rot = Rotation.random(n, random_state=rng).as_matrix()
+            rot += rng.normal(scale=5e-5, size=rot.shape)  # the release's blocks are not orthonormal
+            cen = np.cumsum(rng.normal(scale=0.01, size=(n, 3)), axis=0)
+            for k in range(n):
+                m = np.eye(4)
+                m[:3, :3], m[:3, 3] = rot[k], cen[k]
+                text = "".join("\t".join(c_exp(v) for v in row) + "\t\r\n" for row in m)
+                (d / f"frame-{k:06d}.pose.txt").write_bytes(text.encode())
+                (d / f"frame-{k:06d}.color.png").write_bytes(b"")
+                (d / f"frame-{k:06d}.depth.png").write_bytes(b"")
+            total += n
+    marker.write_text(str(total))
+    return total
+
+
+def pose_paths() -> list[str]:
+    out = []
+    for scene in LAYOUT:
+        for seq in sorted(os.listdir(TREE / scene)):
+            if seq.startswith("seq-"):
+                d = TREE / scene / seq
+                out += [str(d / f) for f in sorted(os.listdir(d)) if f.endswith(".pose.txt")]
+    return out
+
+
+def read_bytes(paths: list[str]) -> int:
+    size = 0
+    for p in paths:
+        with open(p, "rb") as f:
+            size += len(f.read())
+    return size
+
+
+def run_lsi():
+    from lsi_tools.converters import run_conversion
+    from lsi_tools.converters.sevenscenes import SevenScenes
+
+    return run_conversion(SevenScenes(TREE), WORK / "lsi_out", images="none", overwrite=True, command="bench")
+
+
+def run_kapture() -> None:
+    import logging
+
+    tools_mod = __import__("tools.kapture_import_7scenes", fromlist=["import_7scenes"])
+    tools_mod.tqdm = lambda it, disable=None: iter(())  # skip the depth-map conversion loop only
+    tools_mod.logger.setLevel(logging.CRITICAL)
+    from kapture.io.records import TransferAction
+
+    for scene in LAYOUT:
+        tools_mod.import_7scenes(str(TREE / scene), str(WORK / "kapture_out" / scene),
+                                 force_overwrite_existing=True, images_import_method=TransferAction.skip)
+
+
+def check_against_kapture(ds, scene: str = "heads") -> float:
+    """Max |centre difference| between lsi and kapture (kapture stores cam_from_world: centre = -R^T t)."""
+    from lsi_tools.geometry import quat_normalize, quat_rotate
+    from lsi_tools.schema import column_array, pose_arrays
+
+    rows = []
+    for line in (WORK / "kapture_out" / scene / "sensors" / "trajectories.txt").read_text().splitlines():
+        if line and not line.startswith("#"):
+            rows.append([float(v) for v in line.split(",")[2:]])
+    k = np.array(rows)
+    q_cw = quat_normalize(k[:, :4])
+    centre_k = -quat_rotate(q_cw * [1.0, -1.0, -1.0, -1.0], k[:, 4:])
+    _, t = pose_arrays(ds.frames)
+    t = t[column_array(ds.frames, "scene") == scene]
+    return float(np.abs(centre_k - t).max())
+
+
+def best_of(k: int, fn):
+    best, out = float("inf"), None
+    for _ in range(k):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def main() -> None:
+    t0 = time.perf_counter()
+    n = generate()
+    print(f"tree: {n:,} frames under {TREE} (generated or reused in {time.perf_counter() - t0:.1f} s)")
+    paths = pose_paths()
+    t_read, size = best_of(3, lambda: read_bytes(paths))
+    t_lsi, ds = best_of(3, run_lsi)
+    t0 = time.perf_counter()
+    run_kapture()
+    t_kap = time.perf_counter() - t0
+    diff = check_against_kapture(ds)
+    print(f"read bytes: {len(paths):,} files, {size / 1e6:.1f} MB in {t_read:.3f} s")
+    print(f"lsi convert 7scenes: {ds.frames.num_rows:,} frames in {t_lsi:.3f} s")
+    print(f"kapture import_7scenes (no depth conversion): {t_kap:.3f} s")
+    print(f"lsi vs kapture: {t_kap / t_lsi:.1f}x faster; lsi / read: {t_lsi / t_read:.2f}x; "
+          f"max |centre difference| lsi vs kapture (heads): {diff:.1e} m")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
