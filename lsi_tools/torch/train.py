@@ -47,6 +47,9 @@ class TrainConfig:
     crop: int = 224
     seed: int = 0
     workers: int = 0              # DataLoader workers for feature extraction
+    threads: int | None = 1       # torch threads while fitting the head (None: torch's default); the
+    #                               LSTMs take many tiny steps, where thread synchronisation costs more than
+    #                               it gains on a few (shared) cores
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -69,6 +72,8 @@ def carve_validation(frames: pa.Table, split_table: pa.Table, fraction: float, m
     neighbours of the validation images."""
     from lsi_tools.split import spatial_split
 
+    if not 0.0 < fraction < 1.0:
+        raise LsiError(f"--val-fraction must be between 0 and 1 (exclusive), got {fraction:g}")
     rows = select_split(frames, split_table, ["train"])
     res = spatial_split(frames.take(pa.array(rows)), fraction, min_gap, seed, keep_ceiling=True)
     fit, val = res.image_ids[res.labels == "train"], res.image_ids[res.labels == "test"]
@@ -125,7 +130,7 @@ def _epoch(model: torch.nn.Module, opt: torch.optim.Optimizer, feats: torch.Tens
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        total += float(loss) * len(idx)
+        total += float(loss.detach()) * len(idx)
     return total / max(1, len(order))
 
 
@@ -134,6 +139,18 @@ def fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray, 
         on_epoch: Callable[[int, dict[str, Any]], None] | None = None) -> tuple[torch.nn.Module, dict[str, Any]]:
     """Adam on (N, views, D) features; keeps the epoch with the smallest validation median position
     error (rotation breaks ties). Returns the selected model and the training history."""
+    before = torch.get_num_threads()
+    if cfg.threads is not None:
+        torch.set_num_threads(cfg.threads)
+    try:
+        return _fit(feats, q, t, val_feats, val_q, val_t, stats, cfg, on_epoch)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray, val_q: np.ndarray,
+         val_t: np.ndarray, stats: dict[str, Any], cfg: TrainConfig,
+         on_epoch: Callable[[int, dict[str, Any]], None] | None) -> tuple[torch.nn.Module, dict[str, Any]]:
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     model = build_model(cfg.model)
