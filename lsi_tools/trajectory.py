@@ -15,9 +15,11 @@ the caller passes the unit. Image lists:
 - EuRoC ``cam*/data.csv`` rows ``t_ns,filename``; the image is ``cam*/data/filename`` and the camera id
   is the ``cam*`` folder name. Pass one data.csv or the folder holding the cam* folders.
 
-Lines that are empty or start with ``#`` are skipped everywhere. A parse goes through pyarrow's CSV
-reader first (fast); when that refuses the text, a line-by-line reader finds the exact line and says what
-was expected, or accepts layouts the fast path cannot (several spaces, tabs, spaces in paths).
+Timestamps are kept as exact int64 nanoseconds (decimal seconds are parsed digit by digit): epoch
+seconds in a float64 keep only about 0.2 us. Lines that are empty or start with ``#`` are skipped
+everywhere. A parse goes through pyarrow's CSV reader first (fast); when that refuses the text, a
+line-by-line reader finds the exact line and says what was expected, or accepts layouts the fast path
+cannot (several spaces, tabs, spaces in paths).
 """
 
 from __future__ import annotations
@@ -32,30 +34,38 @@ from lsi_tools.errors import SourceLayoutError
 from lsi_tools.geometry import invert, quat_normalize
 
 TRAJECTORY_FORMATS = ("tum", "euroc", "kapture", "lamar")
-TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+NS_PER_UNIT = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
 QUAT_NORM_TOL = 1e-3  # |norm - 1| above this is not a rounded unit quaternion but a wrong value
 _COMMENT = re.compile(rb"(?m)^[ \t]*#[^\n]*")
 
 
 @dataclass(frozen=True)
 class Trajectory:
-    times_s: np.ndarray                # (N,) strictly increasing, seconds on the trajectory clock
+    times_ns: np.ndarray               # (N,) int64, strictly increasing, nanoseconds on the trajectory clock
     q_world_from_device: np.ndarray    # (N, 4) w, x, y, z, unit
     centre_world: np.ndarray           # (N, 3) device centre = translation of world_from_device
     path: Path
     format: str
     device_id: str | None = None
 
+    @property
+    def times_s(self) -> np.ndarray:
+        return self.times_ns / 1e9
+
 
 @dataclass(frozen=True)
 class ImageList:
-    times_s: np.ndarray     # (M,) image clock, seconds
+    times_ns: np.ndarray    # (M,) int64, image clock, nanoseconds
     camera: np.ndarray      # (M,) camera ids (object array of str)
     rel_path: np.ndarray    # (M,) paths relative to ``root`` (object array of str)
     root: Path
     files: tuple[Path, ...]  # the list file(s)
     file_index: np.ndarray  # (M,) which of ``files`` each row came from
     row: np.ndarray         # (M,) data-row index inside that file (``line_of`` turns it into a line)
+
+    @property
+    def times_s(self) -> np.ndarray:
+        return self.times_ns / 1e9
 
     def line_of(self, i: int) -> tuple[Path, int]:
         path = self.files[int(self.file_index[i])]
@@ -76,7 +86,8 @@ def row_line(data: bytes, row: int) -> int:
 
 
 def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
-    """Columns by pyarrow (kinds: f float64, i int64, s string), or None when it cannot read the text."""
+    """Columns by pyarrow (kinds: f float64, i int64, s string, t decimal seconds -> int64 ns), or None
+    when it cannot read the text."""
     import pyarrow as pa
     import pyarrow.compute as pc
     import pyarrow.csv as pcsv
@@ -84,7 +95,7 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
     if sep == " " and (b"\t" in data or b"  " in data):
         return None
     text = _COMMENT.sub(b"", data) if b"#" in data else data
-    types = {"f": pa.float64(), "i": pa.int64(), "s": pa.string()}
+    types = {"f": pa.float64(), "i": pa.int64(), "s": pa.string(), "t": pa.string()}
     names = [f"c{i}" for i in range(len(kinds))]
     try:
         t = pcsv.read_csv(pa.py_buffer(text),
@@ -101,6 +112,11 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
             return None
         if k == "s":
             cols.append(pc.utf8_trim_whitespace(c).to_numpy(zero_copy_only=False))
+        elif k == "t":
+            ns = _decimal_seconds_to_ns(c)
+            if ns is None:
+                return None
+            cols.append(ns)
         else:
             cols.append(c.to_numpy())
     return cols
@@ -108,7 +124,7 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
 
 def _slow_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra_ok: bool) -> list[np.ndarray]:
     """Line-by-line reader: the reference behaviour, with the exact line of the first bad row."""
-    conv = {"f": float, "i": int, "s": str, "r": str}
+    conv = {"f": float, "i": int, "s": str, "r": str, "t": _seconds_to_ns}
     rows: list[list[object]] = []
     for n, raw in enumerate(data.decode("utf-8", errors="replace").splitlines(), 1):
         s = raw.strip()
@@ -126,8 +142,37 @@ def _slow_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra_
             raise SourceLayoutError(path, n, what, repr(s[:80])) from None
     if not rows:
         raise SourceLayoutError(path, None, what, "no data rows")
-    dtypes = {"f": np.float64, "i": np.int64, "s": object, "r": object}
+    dtypes = {"f": np.float64, "i": np.int64, "s": object, "r": object, "t": np.int64}
     return [np.array([r[j] for r in rows], dtype=dtypes[k]) for j, k in enumerate(kinds)]
+
+
+def _seconds_to_ns(text: str) -> int:
+    """Decimal seconds -> integer nanoseconds, exactly (a float64 of epoch seconds keeps only ~0.2 us)."""
+    from decimal import ROUND_HALF_UP, Decimal, InvalidOperation
+
+    try:
+        d = Decimal(text.strip())
+    except InvalidOperation:
+        raise ValueError(text) from None
+    if not d.is_finite():
+        raise ValueError(text)
+    return int((d * 1_000_000_000).to_integral_value(rounding=ROUND_HALF_UP))
+
+
+def _decimal_seconds_to_ns(col: object) -> np.ndarray | None:
+    """Vectorised ``_seconds_to_ns`` for plain decimals ('123.456'); None if any value is another shape."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    s = pc.utf8_trim_whitespace(col)
+    if not pc.all(pc.match_substring_regex(s, r"^\d+(\.\d*)?$")).as_py():
+        return None
+    s = pc.if_else(pc.match_substring(s, "."), s, pc.binary_join_element_wise(s, ".", ""))
+    parts = pc.split_pattern(s, ".", max_splits=1)
+    whole = pc.cast(pc.list_element(parts, 0), pa.int64()).to_numpy()
+    frac = pc.utf8_slice_codeunits(pc.utf8_rpad(pc.list_element(parts, 1), 10, "0"), 0, 10)
+    tenth_ns = pc.cast(frac, pa.int64()).to_numpy()   # 10 digits: round the 10th like Decimal does
+    return whole * 1_000_000_000 + (tenth_ns + 5) // 10
 
 
 def read_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra: int = 0) -> list[np.ndarray]:
@@ -163,13 +208,13 @@ def _checked(path: Path, data: bytes, times: np.ndarray, q: np.ndarray, c: np.nd
     if len(back):
         i = int(back[0]) + 1
         raise SourceLayoutError(path, line(i), "timestamps strictly increasing",
-                                f"{times[i]!r} s after {times[i - 1]!r} s")
+                                f"{times[i] / 1e9!r} s after {times[i - 1] / 1e9!r} s")
     return quat_normalize(q), c
 
 
 def read_tum(path: Path, data: bytes | None = None) -> Trajectory:
     data = Path(path).read_bytes() if data is None else data
-    t, x, y, z, qx, qy, qz, qw = read_table(path, data, "ffffffff", " ", "'t tx ty tz qx qy qz qw' (TUM)")
+    t, x, y, z, qx, qy, qz, qw = read_table(path, data, "tfffffff", " ", "'t tx ty tz qx qy qz qw' (TUM)")
     q, c = _checked(path, data, t, np.stack([qw, qx, qy, qz], 1), np.stack([x, y, z], 1))
     return Trajectory(t, q, c, path, "tum")
 
@@ -177,8 +222,7 @@ def read_tum(path: Path, data: bytes | None = None) -> Trajectory:
 def read_euroc(path: Path, data: bytes | None = None) -> Trajectory:
     data = Path(path).read_bytes() if data is None else data
     cols = read_table(path, data, "ifffffff", ",", "'t_ns, px, py, pz, qw, qx, qy, qz, ...' (EuRoC)", extra=12)
-    ns, x, y, z, qw, qx, qy, qz = cols
-    t = ns / 1e9
+    t, x, y, z, qw, qx, qy, qz = cols
     q, c = _checked(path, data, t, np.stack([qw, qx, qy, qz], 1), np.stack([x, y, z], 1))
     return Trajectory(t, q, c, path, "euroc")
 
@@ -195,7 +239,7 @@ def _read_kapture_like(path: Path, data: bytes, fmt: str, device: str | None, un
     rows = np.flatnonzero(dev == device)
     if not len(rows):
         raise SourceLayoutError(path, None, f"poses of device {device!r}", f"devices {', '.join(devices[:6])}")
-    times = ts[rows] * TIME_UNITS[unit]
+    times = ts[rows] * NS_PER_UNIT[unit]
     q_file, t_file = np.stack([qw, qx, qy, qz], 1)[rows], np.stack([tx, ty, tz], 1)[rows]
     q_file, t_file = _checked(path, data, times, q_file, t_file, rows)
     if fmt == "kapture":
@@ -252,7 +296,7 @@ def read_image_list(path: Path) -> ImageList:
     if path.name == "data.csv":
         return _read_euroc_lists(path.parent.parent, (path,))
     data = path.read_bytes()
-    t, cam, rel = read_table(path, data, "fsr", " ", "'timestamp_s camera_id path'")
+    t, cam, rel = read_table(path, data, "tsr", " ", "'timestamp_s camera_id path'")
     n = len(t)
     return ImageList(t, cam, rel, path.parent, (path,), np.zeros(n, np.int32), np.arange(n))
 
@@ -262,7 +306,7 @@ def _read_euroc_lists(root: Path, files: tuple[Path, ...]) -> ImageList:
     for k, f in enumerate(files):
         ns, name = read_table(f, f.read_bytes(), "is", ",", "'t_ns,filename' (EuRoC data.csv)")
         cam = f.parent.name
-        ts.append(ns / 1e9)
+        ts.append(ns)
         cams.append(np.full(len(ns), cam, dtype=object))
         rels.append(np.array([f"{cam}/data/{x}" for x in name.tolist()], dtype=object))
         fidx.append(np.full(len(ns), k, np.int32))

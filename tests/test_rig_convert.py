@@ -231,3 +231,14 @@ def test_kapture_and_lamar_trajectories_convert_the_same(tmp_path, fmt):
     q, t, _ = f["trolley/a"]
     assert np.allclose(t, [1, 0, 0], atol=1e-12)
     assert rotation_error_deg(q, [np.cos(np.pi / 8), 0, 0, np.sin(np.pi / 8)])[0] < 1e-9
+
+
+def test_epoch_timestamps_keep_full_precision(tmp_path):
+    # 200 Hz samples at Unix-epoch times; the image sits exactly halfway. As float64 epoch seconds the
+    # weight would be off by up to ~5e-5 (0.2 us of 5 ms); from integer nanoseconds it is exactly 0.5.
+    traj = [(1700000000.0, (0.0, 0, 0), (1, 0, 0, 0)), (1700000000.005, (1.0, 0, 0), (1, 0, 0, 0))]
+    paths = two_sample_capture(tmp_path / "src", [camera("cam0")], [(1700000000.0025, "cam0", "a.jpg")], traj)
+    assert convert(paths, tmp_path / "out") == 0
+    ds, f = frames_by_id(tmp_path / "out")
+    assert f["trolley/a"][1].tolist() == [0.5, 0.0, 0.0]
+    assert column_array(ds.frames, "timestamp_us").tolist() == [1_700_000_000_002_500]

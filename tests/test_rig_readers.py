@@ -143,7 +143,7 @@ def test_tum_reader_puts_w_first(tmp_path):
     p.write_text("# t tx ty tz qx qy qz qw\n10.0 1 2 3 0 0 0.7071067811865476 0.7071067811865476\n"
                  "10.5 4 5 6 0 0 0 1\n")
     tr = read_trajectory(p)
-    assert tr.format == "tum" and tr.times_s.tolist() == [10.0, 10.5]
+    assert tr.format == "tum" and tr.times_ns.tolist() == [10_000_000_000, 10_500_000_000]
     assert np.allclose(tr.q_world_from_device, [[S, 0, 0, S], [1, 0, 0, 0]], atol=1e-15)
     assert tr.centre_world.tolist() == [[1, 2, 3], [4, 5, 6]]
 
@@ -162,7 +162,7 @@ def test_euroc_reader_ns_and_w_first(tmp_path):
                  "1403636579763555584,4.69,-1.79,0.79,1.0,0.0,0.0,0.0," + ",".join(["0.1"] * 9) + "\n")
     tr = read_trajectory(p)
     assert tr.format == "euroc"
-    assert tr.times_s.tolist() == [1403636579758555392 / 1e9, 1403636579763555584 / 1e9]
+    assert tr.times_ns.tolist() == [1403636579758555392, 1403636579763555584]
     assert tr.q_world_from_device.tolist() == [[0, 1, 0, 0], [1, 0, 0, 0]]
     assert tr.centre_world[0].tolist() == [4.68, -1.78, 0.78]
 
@@ -235,6 +235,16 @@ def test_euroc_image_lists(tmp_path):
     il = read_image_list(tmp_path / "mav0")
     assert il.camera.tolist() == ["cam0", "cam1"]
     assert il.rel_path.tolist() == ["cam0/data/1403636579763555584.png", "cam1/data/1403636579763555584.png"]
-    assert il.times_s[0] == 1403636579763555584 / 1e9 and il.root == tmp_path / "mav0"
+    assert il.times_ns[0] == 1403636579763555584 and il.root == tmp_path / "mav0"
     one = read_image_list(tmp_path / "mav0" / "cam1" / "data.csv")
     assert one.camera.tolist() == ["cam1"] and one.root == tmp_path / "mav0"
+
+
+@pytest.mark.parametrize("sep", [" ", "  "])  # one space: pyarrow path; two: the line-by-line path
+def test_decimal_timestamps_are_exact_nanoseconds(tmp_path, sep):
+    p = tmp_path / "images.txt"
+    p.write_text(f"1700000000.123456789{sep}cam0 a.jpg\n1700000000.5{sep}cam0 b.jpg\n"
+                 f"1700000001{sep}cam0 c.jpg\n1700000001.0000000004{sep}cam0 d.jpg\n")
+    il = read_image_list(p)
+    assert il.times_ns.tolist() == [1_700_000_000_123_456_789, 1_700_000_000_500_000_000,
+                                    1_700_000_001_000_000_000, 1_700_000_001_000_000_000]

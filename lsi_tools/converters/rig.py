@@ -49,7 +49,7 @@ from lsi_tools.geometry import (
 )
 from lsi_tools.georef_file import GeorefFile, read_georef_file
 from lsi_tools.rigfiles import RIG_FORMATS, Rig, read_rig
-from lsi_tools.trajectory import TIME_UNITS, TRAJECTORY_FORMATS, ImageList, read_image_list, read_trajectory
+from lsi_tools.trajectory import NS_PER_UNIT, TRAJECTORY_FORMATS, ImageList, read_image_list, read_trajectory
 
 CHUNK_ROWS = 250_000
 LEFT_OUT_LISTED = 10_000  # the manifest lists this many left-out images by name; all are counted
@@ -83,7 +83,7 @@ class RigCapture:
     rig_format: str = option("rig file format", choices=("auto", *RIG_FORMATS), default="auto")
     rig_frame: str = option("Kalibr rig frame: imu when every camera has T_cam_imu (auto), or cam0",
                             choices=("auto", "cam0", "imu"), default="auto")
-    trajectory_time_unit: str = option("unit of kapture/LaMAR integer timestamps", choices=tuple(TIME_UNITS),
+    trajectory_time_unit: str = option("unit of kapture/LaMAR integer timestamps", choices=tuple(NS_PER_UNIT),
                                        default="us")
     device: str | None = option("device id to take from a kapture/LaMAR trajectory", default=None, type=str)
     shot_tolerance_ms: float = option("images this close in trajectory time form one rig shot", default=1.0)
@@ -102,9 +102,12 @@ class RigCapture:
         cam_idx = _camera_index(imgs, rig)
         _check_paths(imgs)
         offsets = np.array([c.time_offset_ms for c in rig.cameras]) + self.time_offset_ms
-        query = imgs.times_s + offsets[cam_idx] / 1000.0
-        res = interpolate_trajectory(traj.times_s, traj.q_world_from_device, traj.centre_world, query,
-                                     max_gap=self.max_gap_ms / 1000.0)
+        # Seconds since the first trajectory sample, from exact integer nanoseconds: epoch seconds as
+        # float64 would keep only ~0.2 us, a visible error in the interpolation weight at 200 Hz.
+        origin = traj.times_ns[0]
+        query = (imgs.times_ns - origin) / 1e9 + offsets[cam_idx] / 1000.0
+        res = interpolate_trajectory((traj.times_ns - origin) / 1e9, traj.q_world_from_device,
+                                     traj.centre_world, query, max_gap=self.max_gap_ms / 1000.0)
         gid = _shot_groups(query, self.shot_tolerance_ms / 1000.0)
         notes = list(rig.notes)
         if len(np.unique(gid * len(rig.cameras) + cam_idx)) < len(gid):
@@ -147,7 +150,7 @@ class RigCapture:
             "location_id": pc.binary_join_element_wise(
                 seq + "/", pc.utf8_lpad(pc.cast(pa.array(gid), pa.string()), 6, "0"), ""),
             "camera_id": pa.array(imgs.camera[rows], pa.string()),
-            "timestamp_us": np.round(imgs.times_s[rows] * 1e6).astype(np.int64),
+            "timestamp_us": (imgs.times_ns[rows] + 500) // 1000,
             "world_from_cam_q": q_wc, "world_from_cam_t": t_wc,
             "camera_model": pa.array([c.model for c in rig.cameras], pa.string()).take(cidx),
             "width": pa.array([c.width for c in rig.cameras], pa.int32()).take(cidx),
@@ -169,8 +172,9 @@ class RigCapture:
     def _left_out(self, imgs: ImageList, reason: np.ndarray, notes: list[str]) -> dict[str, Any]:
         bad = np.flatnonzero(reason != 0)
         counts = {name: int((reason == code).sum()) for code, name in REASONS.items()}
-        listed = [{"image": str(imgs.rel_path[i]), "camera": str(imgs.camera[i]), "timestamp_s": float(imgs.times_s[i]),
-                   "reason": REASONS[int(reason[i])]} for i in bad[:LEFT_OUT_LISTED]]
+        listed = [{"image": str(imgs.rel_path[i]), "camera": str(imgs.camera[i]),
+                   "timestamp_s": float(imgs.times_ns[i] / 1e9), "reason": REASONS[int(reason[i])]}
+                  for i in bad[:LEFT_OUT_LISTED]]
         if len(bad):
             what = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in counts.items() if v)
             first = ", ".join(x["image"] for x in listed[:3])
@@ -195,8 +199,8 @@ class RigCapture:
             "georef": geo.georef.to_json() | {"fit": geo.to_json()} if geo is not None else None,
             "sequences": {s["seq"]: {
                 "rig": rig.rig_id, "trajectory_format": traj.format, "trajectory_device": traj.device_id,
-                "trajectory_poses": len(traj.times_s), "trajectory_start_s": float(traj.times_s[0]),
-                "trajectory_end_s": float(traj.times_s[-1]), "max_gap_ms": self.max_gap_ms,
+                "trajectory_poses": len(traj.times_ns), "trajectory_start_s": float(traj.times_ns[0] / 1e9),
+                "trajectory_end_s": float(traj.times_ns[-1] / 1e9), "max_gap_ms": self.max_gap_ms,
                 "time_offset_ms": self.time_offset_ms, "shot_tolerance_ms": self.shot_tolerance_ms,
                 "time_offset_rule": "t_trajectory = t_image + (camera time_offset_ms + time_offset_ms) / 1000"}},
             "rigs": {rig.rig_id: rig.to_json()},
