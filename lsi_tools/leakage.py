@@ -8,14 +8,14 @@ a regressor must beat are those of trivial baselines that only use the training 
 - **mean pose**: every test image gets the mean training centre and the mean training rotation of its
   camera (chordal L2 mean of the quaternions).
 
-Per test image we also find its nearest training image (by camera centre) and, among training images
-within ``reach`` metres, the smallest rotation angle; a pair closer than ``dup_m`` and ``dup_deg`` is a
-near-duplicate. Errors follow the evaluation conventions of FORMATS.md: position error is the distance of
-the camera centres in metres, rotation error ``2*acos(|<q1, q2>|)`` in degrees, summarised as medians and
-the share of images within each of ``THRESHOLDS``.
+Per test image we also find its nearest training image (by camera centre) and, among ALL training
+images within ``reach`` metres, the smallest rotation angle; a pair closer than ``dup_m`` and rotated
+less than ``dup_deg`` is a near-duplicate. Errors follow the evaluation conventions of FORMATS.md:
+position error is the distance of the camera centres in metres, rotation error ``2*acos(|<q1, q2>|)``
+in degrees, summarised as medians and the share of images within each of ``THRESHOLDS``.
 
 ``pose_errors`` and ``summarise_errors`` are the shared metric functions (the regressor evaluation uses
-them too). Everything is vectorised: k-nearest queries on a scipy cKDTree, no Python object per pose.
+them too). Everything is vectorised: scipy cKDTree queries and pair searches, no Python object per pose.
 """
 
 from __future__ import annotations
@@ -33,7 +33,6 @@ THRESHOLDS: tuple[tuple[float, float], ...] = ((0.05, 5.0), (0.25, 2.0), (0.5, 5
 DUP_M = 0.05      # near-duplicate: a training image closer than this ...
 DUP_DEG = 2.0     # ... and rotated less than this
 REACH_M = 2.0     # "closest view" looks for the most similar rotation among training images this close
-K_NEIGHBOURS = 32  # training images examined per test image for the closest view and near-duplicates
 
 
 # --------------------------------------------------------------------------- metrics (shared with issue 8)
@@ -99,40 +98,44 @@ class Nearest:
 
 
 def nearest_train(train_q: np.ndarray, train_t: np.ndarray, test_q: np.ndarray, test_t: np.ndarray,
-                  reach: float = REACH_M, dup_m: float = DUP_M, dup_deg: float = DUP_DEG,
-                  k: int = K_NEIGHBOURS) -> Nearest:
+                  reach: float = REACH_M, dup_m: float = DUP_M, dup_deg: float = DUP_DEG) -> Nearest:
     """Nearest training image of each test image, its most similar view within ``reach``, near-duplicates.
 
-    Views and near-duplicates are looked for among the ``k`` nearest training images within ``reach``
-    (more than k training images within reach of one test image would only hide a smaller angle).
+    Exact: every (test, training) pair closer than ``reach`` is examined. Pairs are gathered for blocks
+    of test images so that memory stays bounded on dense captures (video frames a few cm apart).
     """
     n = len(test_t)
+    none_i, none_d = np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
     if len(train_t) == 0 or n == 0:
-        none_i, none_d = np.full(n, -1), np.full(n, np.inf)
         return Nearest(none_i, none_d, none_i, none_d, none_d, none_i, none_d, none_d)
     tree = cKDTree(train_t)
     dist, index = tree.query(test_t, k=1)
-    k = min(k, len(train_t))
-    d, i = tree.query(test_t, k=k, distance_upper_bound=max(reach, dup_m))
-    d, i = d.reshape(n, k), i.reshape(n, k)
-    found = np.isfinite(d)
-    ang = np.full((n, k), np.inf)
-    rows, cols = np.nonzero(found)
-    ang[rows, cols] = rotation_error_deg(test_q[rows], train_q[i[rows, cols]])
-    in_reach = found & (d <= reach)
-    view_ang = np.where(in_reach, ang, np.inf)
-    best = np.argmin(view_ang, axis=1)
-    have = np.isfinite(view_ang[np.arange(n), best])
-    dup = found & (d < dup_m) & (ang < dup_deg)
-    first_dup = np.argmax(dup, axis=1)  # neighbours come sorted by distance: the first is the closest
-    has_dup = dup.any(axis=1)
-    pick = np.arange(n)
-    return Nearest(
-        index=index.astype(np.int64), dist_m=dist,
-        view_index=np.where(have, i[pick, best], -1), view_deg=np.where(have, view_ang[pick, best], np.inf),
-        view_m=np.where(have, d[pick, best], np.inf),
-        dup_index=np.where(has_dup, i[pick, first_dup], -1), dup_m=np.where(has_dup, d[pick, first_dup], np.inf),
-        dup_deg=np.where(has_dup, ang[pick, first_dup], np.inf))
+    view_i, view_deg, view_m = none_i.copy(), none_d.copy(), none_d.copy()
+    dup_i, dup_d, dup_a = none_i.copy(), none_d.copy(), none_d.copy()
+    radius = max(reach, dup_m)
+    for lo in range(0, n, BLOCK):
+        hi = min(lo + BLOCK, n)
+        pairs = cKDTree(test_t[lo:hi]).sparse_distance_matrix(tree, radius, output_type="ndarray")
+        i, j, d = pairs["i"] + lo, pairs["j"], pairs["v"]
+        ang = rotation_error_deg(test_q[i], train_q[j])
+        _first_per_row(i, j, d, ang, d <= reach, (ang, d), view_i, view_m, view_deg)
+        _first_per_row(i, j, d, ang, (d < dup_m) & (ang < dup_deg), (d, ang), dup_i, dup_d, dup_a)
+    return Nearest(index.astype(np.int64), dist, view_i, view_deg, view_m, dup_i, dup_d, dup_a)
+
+
+BLOCK = 2048  # test images per block of the pair search
+
+
+def _first_per_row(i: np.ndarray, j: np.ndarray, d: np.ndarray, ang: np.ndarray, keep: np.ndarray,
+                   order: tuple[np.ndarray, np.ndarray], out_j: np.ndarray, out_d: np.ndarray,
+                   out_a: np.ndarray) -> None:
+    """For each test row i, the kept pair that sorts first by ``order`` (primary, then secondary key)."""
+    i, j, d, ang = i[keep], j[keep], d[keep], ang[keep]
+    if len(i) == 0:
+        return
+    srt = np.lexsort((j, order[1][keep], order[0][keep], i))  # j last: ties resolve the same way each run
+    first = srt[np.r_[True, i[srt][1:] != i[srt][:-1]]]
+    out_j[i[first]], out_d[i[first]], out_a[i[first]] = j[first], d[first], ang[first]
 
 
 # --------------------------------------------------------------------------- baselines
@@ -305,5 +308,5 @@ def to_section(lk: Leakage, image_ids: np.ndarray, reach: float = REACH_M, dup_m
                  "median_test_to_train_location_m": _r(np.median(lk.loc_test_to_train_m), 4)
                  if len(lk.loc_test_to_train_m) else None,
                  "params": {"reach_m": reach, "near_duplicate_m": dup_m, "near_duplicate_deg": dup_deg,
-                            "k_neighbours": K_NEIGHBOURS, "interleaved_ratio": INTERLEAVED}},
+                            "interleaved_ratio": INTERLEAVED}},
     }

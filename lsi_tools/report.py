@@ -217,7 +217,9 @@ def _map(plot: dict[str, Any]) -> dict[str, Any]:
     xy, d, labels = np.asarray(plot["xy"]), np.asarray(plot["dir"]), np.asarray(plot["labels"])
     rng = np.random.default_rng(0)
     names = [n for n in (*COLOURS, *sorted(set(labels.tolist()) - set(COLOURS))) if np.any(labels == n)]
-    cap = MAX_MAP_POINTS // max(len(names), 1)
+    # One sampling rate for all labels keeps the picture's densities true; a small label keeps at
+    # least a tenth of the budget so that a few test images do not vanish.
+    rate = min(1.0, MAX_MAP_POINTS / max(len(labels), 1))
     fig = _figure(9, 7)
     ax = fig.add_subplot()
     shown = {}
@@ -225,8 +227,9 @@ def _map(plot: dict[str, Any]) -> dict[str, Any]:
     arrow = max(span, 1e-9) * 0.015  # arrow length in metres: readable at any scale of the map
     for n in names:
         rows = np.flatnonzero(labels == n)
-        if len(rows) > cap:  # downsample the picture only: every number in the report uses all rows
-            rows = np.sort(rng.choice(rows, cap, replace=False))
+        keep = min(len(rows), max(int(round(len(rows) * rate)), MAX_MAP_POINTS // 10))
+        if keep < len(rows):  # downsample the picture only: every number in the report uses all rows
+            rows = np.sort(rng.choice(rows, keep, replace=False))
         shown[n] = [int(len(rows)), int(np.sum(labels == n))]
         ax.scatter(xy[rows, 0], xy[rows, 1], s=6, c=COLOURS.get(n, "#8c564b"), label=f"{n} ({shown[n][1]})",
                    linewidths=0, zorder=3 if n == "test" else 2)

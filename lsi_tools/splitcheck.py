@@ -1,4 +1,5 @@
-"""Checks of one named split against its frame table, and the counts and map data the report shows.
+"""Checks of one named split against its frame table, and the counts and map data the report shows
+(also the dataset-wide overview section).
 
 A split is sound when every image id it names is a frame, every capture location sits in exactly one
 split, ceiling cameras are left out (or knowingly kept), and a spatial split keeps its promised gap.
@@ -6,17 +7,19 @@ split, ceiling cameras are left out (or knowingly kept), and a spatial split kee
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from lsi_tools import leakage
 from lsi_tools.geometry import optical_axis
-from lsi_tools.io import check_split_table
+from lsi_tools.io import check_split_table, read_split
 from lsi_tools.schema import SPLIT_NAMES, pose_arrays
 from lsi_tools.split import locations, nearest_same_floor
-from lsi_tools.validate import MAX_LISTED, Finding
+from lsi_tools.validate import MAX_LISTED, Finding, Report
 
 NO_SPLIT = "(none)"  # column label of frames that are in no split
 
@@ -128,3 +131,44 @@ def check_split(frames: pa.Table, table: pa.Table, info: dict[str, Any], name: s
              {"section": "split", "kind": "bars", "table": 0, "title": "Images per camera"},
              {"section": "split", "kind": "bars", "table": 1, "title": "Images per sequence"}]
     return findings, section, plots, labels
+
+
+def overview_section(frames: pa.Table, manifest: dict[str, Any]) -> dict[str, Any]:
+    """Dataset-wide counts (the 'overview' section)."""
+    n = {c: len(pc.unique(frames.column(c))) for c in ("location_id", "sequence", "camera_id", "scene")}
+    ceiling = int(pc.sum(frames.column("is_ceiling")).as_py() or 0)
+    with_img = frames.num_rows - frames.column("image_path").null_count
+    rows = [["frames", frames.num_rows], ["locations", n["location_id"]], ["sequences", n["sequence"]],
+            ["cameras", n["camera_id"]], ["scenes", n["scene"]], ["ceiling images", ceiling],
+            ["frames with an image", with_img]]
+    georef = manifest.get("georef")
+    return {"id": "overview", "title": f"Dataset {manifest.get('name', '')!r}".strip(),
+            "text": [f"source format: {(manifest.get('source') or {}).get('format')}; "
+                     f"geo-referenced: {'yes, ' + str(georef.get('crs')) if georef else 'no'}"],
+            "tables": [{"title": "Counts", "columns": ["what", "count"], "rows": rows}],
+            "figures": [], "data": {r[0]: r[1] for r in rows}}
+
+
+def split_and_leakage(report: Report, frames: pa.Table, root: Path, name: str) -> None:
+    """Add the split's findings and section, then (if nothing is broken) the leakage section and verdict."""
+    table, info = read_split(root, name)
+    found, section, plots, labels = check_split(frames, table, info, name)
+    report.findings += found
+    report.sections.append(section)
+    report.plots += plots
+    if any(f.level == "error" for f in report.findings):
+        # Leakage numbers on broken poses or a broken split would mislead.
+        report.findings.append(Finding("info", "leakage-skipped", "leakage not assessed: fix the errors first"))
+        return
+    q, t = pose_arrays(frames)
+    loc = locations(frames)
+    cam = frames.column("camera_id").to_numpy(zero_copy_only=False).astype(str)
+    lk = leakage.analyse(q, t, cam, loc.row_loc, loc.centre, labels)
+    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
+    report.sections.append(leakage.to_section(lk, ids))
+    report.verdict = lk.verdict
+    report.plots.append({"section": "leakage", "kind": "hist", "values": lk.nearest.dist_m,
+                         "title": "Test image to nearest training image", "xlabel": "distance (m)",
+                         "mark": leakage.DUP_M})
+    level = "warning" if lk.verdict["level"] in ("high", "medium") else "info"
+    report.findings.append(Finding(level, f"leakage-{lk.verdict['level']}", lk.verdict["line"]))

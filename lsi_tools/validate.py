@@ -259,22 +259,6 @@ def check_cameras(frames: pa.Table) -> list[Finding]:
     return out
 
 
-def overview_section(frames: pa.Table, manifest: dict[str, Any]) -> dict[str, Any]:
-    """Dataset-wide counts (the 'overview' section)."""
-    n = {c: len(pc.unique(frames.column(c))) for c in ("location_id", "sequence", "camera_id", "scene")}
-    ceiling = int(pc.sum(frames.column("is_ceiling")).as_py() or 0)
-    with_img = frames.num_rows - frames.column("image_path").null_count
-    rows = [["frames", frames.num_rows], ["locations", n["location_id"]], ["sequences", n["sequence"]],
-            ["cameras", n["camera_id"]], ["scenes", n["scene"]], ["ceiling images", ceiling],
-            ["frames with an image", with_img]]
-    georef = manifest.get("georef")
-    return {"id": "overview", "title": f"Dataset {manifest.get('name', '')!r}".strip(),
-            "text": [f"source format: {(manifest.get('source') or {}).get('format')}; "
-                     f"geo-referenced: {'yes, ' + str(georef.get('crs')) if georef else 'no'}"],
-            "tables": [{"title": "Counts", "columns": ["what", "count"], "rows": rows}],
-            "figures": [], "data": {r[0]: r[1] for r in rows}}
-
-
 def validate_dataset(root: str | Path, split: str | None = None) -> Report:
     """Integrity checks of a dataset folder; with ``split``, also that split's checks and its leakage."""
     from lsi_tools.io import read_dataset
@@ -288,38 +272,14 @@ def validate_dataset(root: str | Path, split: str | None = None) -> Report:
     report.findings += check_images(ds.frames, ds.manifest, ds.root)
     report.findings += check_intrinsics(ds.frames)
     report.findings += check_cameras(ds.frames)
+    from lsi_tools.splitcheck import map_plot, overview_section, split_and_leakage
+
     report.sections.append(overview_section(ds.frames, ds.manifest))
     if split is None:
-        from lsi_tools.splitcheck import map_plot
-
         report.plots.append(map_plot("overview", ds.frames, np.full(ds.frames.num_rows, "frames", dtype=object)))
+        if ds.split_names():
+            report.findings.append(Finding("info", "splits-available",
+                                           f"splits: {', '.join(ds.split_names())} (check one with --split NAME)"))
         return report
-    _split_and_leakage(report, ds.frames, ds.root, split)
+    split_and_leakage(report, ds.frames, ds.root, split)
     return report
-
-
-def _split_and_leakage(report: Report, frames: pa.Table, root: Path, name: str) -> None:
-    from lsi_tools import leakage
-    from lsi_tools.io import read_split
-    from lsi_tools.split import locations
-    from lsi_tools.splitcheck import check_split
-
-    table, info = read_split(root, name)
-    found, section, plots, labels = check_split(frames, table, info, name)
-    report.findings += found
-    report.sections.append(section)
-    report.plots += plots
-    if any(f.level == "error" for f in report.findings):
-        return  # leakage numbers on broken poses or a broken split would mislead
-    q, t = pose_arrays(frames)
-    loc = locations(frames)
-    cam = frames.column("camera_id").to_numpy(zero_copy_only=False).astype(str)
-    lk = leakage.analyse(q, t, cam, loc.row_loc, loc.centre, labels)
-    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
-    report.sections.append(leakage.to_section(lk, ids))
-    report.verdict = lk.verdict
-    report.plots.append({"section": "leakage", "kind": "hist", "values": lk.nearest.dist_m,
-                         "title": "Test image to nearest training image", "xlabel": "distance (m)",
-                         "mark": leakage.DUP_M})
-    level = "warning" if lk.verdict["level"] in ("high", "medium") else "info"
-    report.findings.append(Finding(level, f"leakage-{lk.verdict['level']}", lk.verdict["line"]))

@@ -150,6 +150,10 @@ def test_big_map_is_downsampled_but_counted_in_full(monkeypatch):
     plot = {"kind": "map", "xy": rng.random((n, 2)) * 100, "dir": np.tile([1.0, 0.0], (n, 1)), "labels": labels}
     fig = report.draw(plot, {})
     shown = fig["data"]["shown_of_total"]
-    assert shown["train"] == [150, int(np.sum(labels == "train"))]
-    assert shown["test"] == [150, int(np.sum(labels == "test"))]
-    assert f"showing 300 of {n} images" in fig["title"]
+    n_train, n_test = int(np.sum(labels == "train")), int(np.sum(labels == "test"))
+    # One rate, 300 / 5000, for both labels (at least 30 each).
+    assert shown["train"] == [round(n_train * 300 / n), n_train]
+    assert shown["test"] == [round(n_test * 300 / n), n_test]
+    assert f"of {n} images" in fig["title"]
+    small = dict(plot, labels=np.where(np.arange(n) < 100, "test", "train"))
+    assert report.draw(small, {})["data"]["shown_of_total"]["test"] == [30, 100]  # 100 * 0.06 = 6 < 30
