@@ -97,11 +97,15 @@ class Renderer:
         col[sel] = sc.FLOOR_RGB[region] * np.where(tile > 0, 0.86, 1.0)[:, None]
 
     def _ceiling(self, col: np.ndarray, sel: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """Tile grid lines and light panels; returns which of ALL hits glow."""
+        """Tile grid lines and light panels; returns which of ALL hits glow.
+
+        The pattern is laid out about the plan's centre and is symmetric under the half turn about it
+        (cell c maps to -c - 1; c % 5 == 2 and c % 3 == 1 are kept by that), so both stairwells match.
+        """
         q = p[sel]
-        gx, gy = q[:, 0] / 0.6, q[:, 1] / 0.6
-        line = (gx - np.floor(gx) < 0.05) | (gy - np.floor(gy) < 0.05)
-        panel = (np.floor(gx) % 4 == 0) & (np.floor(gy) % 3 == 1) & ~line
+        gx, gy = (q[:, 0] - sc.CENTRE[0]) / 0.6, (q[:, 1] - sc.CENTRE[1]) / 0.6
+        line = (np.abs(gx - np.round(gx)) < 0.025) | (np.abs(gy - np.round(gy)) < 0.025)
+        panel = (np.floor(gx) % 5 == 2) & (np.floor(gy) % 3 == 1) & ~line
         c = col[sel]
         c[line] *= 0.65
         c[panel] = 1.0
