@@ -207,35 +207,57 @@ def check_images(frames: pa.Table, manifest: dict[str, Any], root: Path) -> list
     return out
 
 
+def _padded_params(frames: pa.Table) -> tuple[np.ndarray, np.ndarray]:
+    """The params lists as an (N, longest) float64 matrix padded with NaN, and each row's length."""
+    params = frames.column("params").combine_chunks()
+    lens = pc.fill_null(pc.list_value_length(params), 0).to_numpy(zero_copy_only=False).astype(np.int64)
+    flat = params.flatten().to_numpy(zero_copy_only=False).astype(np.float64)  # null lists hold no values
+    mat = np.full((len(lens), max(int(lens.max(initial=0)), 2)), np.nan)
+    starts = np.cumsum(lens) - lens
+    mat[np.repeat(np.arange(len(lens)), lens), np.arange(len(flat)) - np.repeat(starts, lens)] = flat
+    return mat, lens
+
+
 def check_intrinsics(frames: pa.Table) -> list[Finding]:
     """camera_model, params and size must agree: param count, positive focals, principal point inside."""
     model = frames.column("camera_model").to_numpy(zero_copy_only=False)
-    if frames.column("camera_model").null_count == len(model) and frames.column("params").null_count == len(model):
+    has_p = ~frames.column("params").is_null().to_numpy(zero_copy_only=False)
+    has = (model != None) | has_p  # noqa: E711 (element-wise test for missing strings)
+    if not has.any():
         return []
-    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
-    params = frames.column("params").to_pylist()
+    p, lens = _padded_params(frames)
+    enc = pc.dictionary_encode(frames.column("camera_model")).combine_chunks()
+    per_name = np.array([_MODELS.get(m, (-1, 0)) for m in enc.dictionary.to_pylist()] + [(-1, 0)])
+    spec = per_name[pc.fill_null(enc.indices, len(enc.dictionary)).to_numpy(zero_copy_only=False)]
+    n_exp, nf = spec[:, 0], np.maximum(spec[:, 1], 1)
     w = frames.column("width").to_numpy(zero_copy_only=False).astype(float)
     h = frames.column("height").to_numpy(zero_copy_only=False).astype(float)
-    bad: dict[str, list[tuple[int, str]]] = {"model": [], "count": [], "focal": [], "pp": []}
-    for r, (m, p) in enumerate(zip(model, params, strict=True)):  # one row per image, cheap checks
-        if m is None and p is None:
-            continue
-        if m not in _MODELS:
-            bad["model"].append((r, f"model {m!r} with params {p}"))
-            continue
-        n, nf = _MODELS[m]
-        if p is None or len(p) != n:
-            bad["count"].append((r, f"{m} needs {n} params, found {0 if p is None else len(p)}"))
-        elif not all(np.isfinite(p)) or min(p[:nf]) <= 0:
-            bad["focal"].append((r, f"{m} params {p}"))
-        elif np.isnan(w[r]) or np.isnan(h[r]) or not (0 < p[nf] < w[r] and 0 < p[nf + 1] < h[r]):
-            bad["pp"].append((r, f"cx {p[nf]:g}, cy {p[nf + 1]:g}, image {w[r]:.0f}x{h[r]:.0f}"))
-    what = {"model": ("unknown-camera-model", "camera_model unknown (expected a COLMAP model name)"),
-            "count": ("params-count", "wrong number of intrinsics params"),
-            "focal": ("bad-focal", "non-finite params or non-positive focal length"),
-            "pp": ("principal-point-outside", "principal point outside the image (or size unknown)")}
-    return [_rows_finding("error", what[k][0], what[k][1], np.array([r for r, _ in v]), ids, [d for _, d in v])
-            for k, v in bad.items() if v]
+    unknown = has & (n_exp < 0)
+    count = has & ~unknown & (lens != n_exp)
+    ok = has & ~unknown & ~count
+    cols = np.arange(p.shape[1])
+    finite = np.where(cols < np.maximum(n_exp, 0)[:, None], np.isfinite(p), True).all(1)
+    focal_pos = np.where(cols < nf[:, None], p > 0, True).all(1)
+    focal = ok & ~(finite & focal_pos)
+    r = np.arange(len(p))
+    cx, cy = p[r, np.minimum(nf, p.shape[1] - 2)], p[r, np.minimum(nf + 1, p.shape[1] - 1)]
+    pp = ok & ~focal & ~((cx > 0) & (cx < w) & (cy > 0) & (cy < h))  # NaN size fails the test too
+    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
+    detail = {  # text only for the rows that get listed
+        "unknown-camera-model": lambda i: f"model {model[i]!r}",
+        "params-count": lambda i: f"{model[i]} needs {n_exp[i]} params, found {lens[i]}",
+        "bad-focal": lambda i: f"{model[i]} params {p[i, :lens[i]].tolist()}",
+        "principal-point-outside": lambda i: f"cx {cx[i]:g}, cy {cy[i]:g}, image {w[i]:.0f}x{h[i]:.0f}"}
+    what = {"unknown-camera-model": (unknown, "camera_model unknown (expected a COLMAP model name)"),
+            "params-count": (count, "wrong number of intrinsics params"),
+            "bad-focal": (focal, "non-finite params or non-positive focal length"),
+            "principal-point-outside": (pp, "principal point outside the image (or size unknown)")}
+    out = []
+    for code, (mask, text) in what.items():
+        rows = np.flatnonzero(mask)
+        if len(rows):
+            out.append(_rows_finding("error", code, text, rows, ids, [detail[code](i) for i in rows[:MAX_LISTED]]))
+    return out
 
 
 def check_cameras(frames: pa.Table) -> list[Finding]:

@@ -83,6 +83,20 @@ def test_wrong_column_type_is_an_error(tmp_path, capsys):
     assert "column 'world_from_cam_t' has type" in capsys.readouterr().err
 
 
+def test_split_report_prints_verdict_and_passes_with_warnings(tmp_path, capsys):
+    f = grid_frames(6, 1)
+    root = io.write_dataset(tmp_path / "ds", f, minimal_manifest()).root
+    ids = f.column("image_id").to_pylist()
+    io.write_split(root, "alt", ids, ["train", "test"] * 3, {"params": {"mode": "hand"}})
+    assert main(["validate", str(root)]) == 0
+    assert "splits: alt (check one with --split NAME)" in capsys.readouterr().err
+    # Test at x = 1, 3, 5 between training locations at 0, 2, 4: interleaved -> medium risk, a warning.
+    assert main(["validate", str(root), "--split", "alt"]) == 0
+    cap = capsys.readouterr()
+    assert "warning: leakage risk MEDIUM: test locations are interleaved" in cap.err
+    assert "ok (0 error(s), 1 warning(s))" in cap.out
+
+
 def test_not_a_dataset_is_one_line_exit_1(tmp_path, capsys):
     assert main(["validate", str(tmp_path)]) == 1
     e = capsys.readouterr().err

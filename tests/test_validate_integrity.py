@@ -83,14 +83,16 @@ def test_non_canonical_quaternion(tmp_path):
     assert codes(write_raw(tmp_path, grid_frames(2, 1, q=q)))["non-canonical-quaternion"] == "error"
 
 
-def test_latitude_out_of_range(tmp_path):
-    f = set_col(grid_frames(2, 1), "lat", [48.1, 91.0])
-    assert codes(write_raw(tmp_path, f))["bad-lat"] == "error"
+@pytest.mark.parametrize("col, values", [("lat", [48.1, 91.0]), ("lon", [11.5, -180.5])])
+def test_geo_out_of_range(tmp_path, col, values):
+    f = set_col(grid_frames(2, 1), col, values)
+    assert codes(write_raw(tmp_path, f))[f"bad-{col}"] == "error"
 
 
-def test_non_positive_width(tmp_path):
-    f = set_col(grid_frames(2, 1), "width", [640, 0])
-    assert codes(write_raw(tmp_path, f))["bad-width"] == "error"
+@pytest.mark.parametrize("col", ["width", "height"])
+def test_non_positive_image_size(tmp_path, col):
+    f = set_col(grid_frames(2, 1), col, [640, 0])
+    assert codes(write_raw(tmp_path, f))[f"bad-{col}"] == "error"
 
 
 def test_manifest_key_missing_and_wrong_version(tmp_path):
@@ -169,6 +171,12 @@ def test_bad_intrinsics(tmp_path, model, params, code):
     assert codes(intrinsics(tmp_path, model, params))[code] == "error"
 
 
+def test_params_without_model(tmp_path):
+    f = set_col(grid_frames(2, 1), "params", [[500.0, 320.0, 240.0], None])
+    found = {x.code: x for x in validate_dataset(write_raw(tmp_path, f)).findings}
+    assert found["unknown-camera-model"].rows == (0,)
+
+
 def test_camera_size_differs_within_a_sequence(tmp_path, capsys):
     f = grid_frames(3, 1)
     f = set_col(f, "camera_model", ["PINHOLE"] * 3)
@@ -229,10 +237,13 @@ def test_location_in_two_splits(tmp_path, capsys):
     assert "1 location(s) have images in more than one split: s1/00002" in capsys.readouterr().err
 
 
-def test_split_without_test(tmp_path):
+@pytest.mark.parametrize("only", ["train", "test"])
+def test_split_without_train_or_test(tmp_path, only):
     root, f = split_ds(tmp_path)
-    raw_split(root, "s", f.column("image_id").to_pylist(), ["train"] * 8)
-    assert codes(root, "s")["no-test"] == "error"
+    raw_split(root, "s", f.column("image_id").to_pylist(), [only] * 8)
+    c = codes(root, "s")
+    other = "test" if only == "train" else "train"
+    assert c[f"no-{other}"] == "error" and c["leakage-skipped"] == "info"
 
 
 def test_min_gap_promise_broken(tmp_path):
