@@ -6,7 +6,8 @@ sequence numbers, frame counts and split files (43,000 frames), each ``pose.txt`
 needs their names, neither tool reads their pixels here.
 
 Timed, on the same tree in the same run:
-- read: ``open(...).read()`` of every pose.txt, paths known in advance (the floor for any converter);
+- read: every pose.txt's bytes, paths known in advance, two ways: ``open(p, 'rb').read()`` (the ordinary
+  way) and ``os.open``/``os.read``/``os.close`` (the floor: the cheapest calls Python has, which lsi uses);
 - lsi: ``run_conversion(SevenScenes(SRC), OUT, images='none')``: listing, parsing, orthonormalising,
   validating and writing frames.parquet + dataset.json;
 - kapture: ``import_7scenes`` (kapture 1.1.12) per scene with images skipped and its depth-map conversion
@@ -84,11 +85,24 @@ def pose_paths() -> list[str]:
     return out
 
 
-def read_bytes(paths: list[str]) -> int:
+def read_bytes_open(paths: list[str]) -> int:
+    """The ordinary way: ``open(p, 'rb').read()`` per file."""
     size = 0
     for p in paths:
         with open(p, "rb") as f:
             size += len(f.read())
+    return size
+
+
+def read_bytes(paths: list[str]) -> int:
+    """The floor: open, read and close each file with the cheapest calls Python has (no file objects)."""
+    size = 0
+    for p in paths:
+        fd = os.open(p, os.O_RDONLY)
+        try:
+            size += len(os.read(fd, 1 << 16))
+        finally:
+            os.close(fd)
     return size
 
 
@@ -143,17 +157,20 @@ def main() -> None:
     n = generate()
     print(f"tree: {n:,} frames under {TREE} (generated or reused in {time.perf_counter() - t0:.1f} s)")
     paths = pose_paths()
+    t_open, _ = best_of(3, lambda: read_bytes_open(paths))
     t_read, size = best_of(3, lambda: read_bytes(paths))
     t_lsi, ds = best_of(3, run_lsi)
     t0 = time.perf_counter()
     run_kapture()
     t_kap = time.perf_counter() - t0
     diff = check_against_kapture(ds)
-    print(f"read bytes: {len(paths):,} files, {size / 1e6:.1f} MB in {t_read:.3f} s")
+    print(f"read bytes: {len(paths):,} files, {size / 1e6:.1f} MB: open().read() {t_open:.3f} s, "
+          f"os.read {t_read:.3f} s")
     print(f"lsi convert 7scenes: {ds.frames.num_rows:,} frames in {t_lsi:.3f} s")
     print(f"kapture import_7scenes (no depth conversion): {t_kap:.3f} s")
-    print(f"lsi vs kapture: {t_kap / t_lsi:.1f}x faster; lsi / read: {t_lsi / t_read:.2f}x; "
-          f"max |centre difference| lsi vs kapture (heads): {diff:.1e} m")
+    print(f"lsi vs kapture: {t_kap / t_lsi:.1f}x faster; lsi / open().read(): {t_lsi / t_open:.2f}x; "
+          f"lsi / os.read floor: {t_lsi / t_read:.2f}x")
+    print(f"max |centre difference| lsi vs kapture (heads): {diff:.1e} m")
 
 
 if __name__ == "__main__":

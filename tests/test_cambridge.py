@@ -104,6 +104,7 @@ OK_LINE = ("seq1/frame00009.png", (1.0, 2.0, 3.0), unit((1.0, 0.0, 0.0, 0.0)))
     ("duplicate", "dataset_test.txt:4: expected each image listed once, found seq1/frame00001.png, also at "
                   "dataset_train.txt:4"),
     ("nvm", "reconstruction.nvm:4: expected 11 fields"),
+    ("zero", "dataset_test.txt:4: expected a non-zero quaternion W P Q R, found 0 0 0 0"),
     ("missing-list", "dataset_test.txt: expected the scene's pose list, found no such file"),
 ])
 def test_bad_input_exit_1_names_file_and_line(tmp_path, capsys, case, expect):
@@ -118,6 +119,8 @@ def test_bad_input_exit_1_names_file_and_line(tmp_path, capsys, case, expect):
         test.write_text(HEADER + "seq2/a.png 1 nan 3 1 0 0 0\n")
     elif case == "escape":
         test.write_text(HEADER + "../x.png 1 2 3 1 0 0 0\n")
+    elif case == "zero":
+        test.write_text(HEADER + "seq2/a.png 1 2 3 0 0 0 0\n")
     elif case == "duplicate":
         write_list(test, [TRAIN[0]])
     elif case == "nvm":

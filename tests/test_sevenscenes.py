@@ -185,3 +185,12 @@ def test_noisy_pose_fixture_nearest_rotation_is_exact():
     m = noisy_pose(rot_z(33.0), np.zeros(3))[:3, :3]
     u, _, vt = np.linalg.svd(m)
     np.testing.assert_allclose(u @ vt, rot_z(33.0), atol=1e-14)
+
+
+def test_read_all_reads_files_larger_than_one_chunk(tmp_path):
+    from lsi_tools.converters._text import read_all
+
+    big = bytes(range(256)) * 1000  # 256 kB, several os.read chunks
+    (tmp_path / "big").write_bytes(big)
+    (tmp_path / "small").write_bytes(b"1 2\r\n")
+    assert read_all([tmp_path / "big", tmp_path / "small"]) == [big, b"1 2\r\n"]

@@ -9,20 +9,38 @@ and runs of spaces all equivalent, and Python's ``float`` reads long exponents s
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
 from lsi_tools.errors import SourceLayoutError
 
+_CHUNK = 1 << 16
+
 
 def read_all(paths: Sequence[str | Path]) -> list[bytes]:
-    """The bytes of every file, in order (plain ``open``/``read``: the cheapest call per file)."""
+    """The bytes of every file, in order.
+
+    ``os.open``/``os.read`` skip the buffered file object that ``open()`` builds, which halves the cost
+    per file when there are tens of thousands of tiny files.
+    """
     out = []
+    flags = os.O_RDONLY | getattr(os, "O_BINARY", 0)
     for p in paths:
-        with open(p, "rb") as f:
-            out.append(f.read())
+        fd = os.open(p, flags)
+        try:
+            data = os.read(fd, _CHUNK)
+            if len(data) == _CHUNK:  # a large file: read the rest
+                parts = [data]
+                while chunk := os.read(fd, _CHUNK):
+                    parts.append(chunk)
+                data = b"".join(parts)
+        finally:
+            os.close(fd)
+        out.append(data)
     return out
 
 
@@ -81,7 +99,7 @@ def _first_bad_file(tokens: list[bytes], count: int) -> int:
     raise AssertionError("no bad token found")  # unreachable: the caller saw one
 
 
-def _locate(path: str | Path, data: bytes, rows: int, cols: int) -> None:
+def _locate(path: str | Path, data: bytes, rows: int, cols: int) -> NoReturn:
     """Raise the precise error for one matrix file known to be malformed."""
     lines = [(n, ln.split()) for n, ln in enumerate(decode_lines(path, data), start=1)]
     lines = [(n, t) for n, t in lines if t]

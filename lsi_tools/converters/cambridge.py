@@ -17,8 +17,8 @@ quaternions are normalised (always) and ``--drop-faulty`` drops faulty lines ins
 Intrinsics from ``reconstruction.nvm`` when present: COLMAP SIMPLE_RADIAL ``f cx cy k`` with f the NVM's
 per-image focal, the principal point at the image centre (VisualSfM's assumption) and ``k = -r`` for the NVM
 radial coefficient r (VisualSfM's r undistorts measured points, COLMAP's k distorts ideal ones; -r is the
-first-order inverse, the mapping COLMAP's own NVM import uses). The NVM names images ``.jpg``; the dataset
-ships ``.png``: names are matched without their extension.
+first-order inverse, and the mapping COLMAP's ExportNVM writes, in colmap/scene/reconstruction_io.cc).
+The NVM names images ``.jpg``; the dataset ships ``.png``: names are matched without their extension.
 """
 
 from __future__ import annotations
@@ -161,6 +161,9 @@ class Cambridge:
     def _faulty(self, pl: PoseList) -> np.ndarray:
         """Flag and report each faulty line of one list; returns the boolean mask."""
         norm = np.linalg.norm(pl.q_cam_from_world, axis=1)
+        if (norm == 0).any():
+            z = int(np.argmax(norm == 0))
+            raise SourceLayoutError(pl.path, pl.lines[z], "a non-zero quaternion W P Q R", "0 0 0 0")
         far = np.linalg.norm(pl.centres, axis=1) > MAX_CENTRE
         off = np.abs(norm - 1.0) > NORM_TOL
         bad = far | off
@@ -173,9 +176,6 @@ class Cambridge:
             action = "dropped" if self.drop_faulty else ("normalised" if off[i] else "kept")
             self._state["notes"].append(f"warning: {pl.path.parent.name}/{pl.path.name}:{pl.lines[i]}: "
                                         f"{pl.names[i]}: {', '.join(what)} ({action})")
-        if (norm == 0).any():
-            i = int(np.argmax(norm == 0))
-            raise SourceLayoutError(pl.path, pl.lines[i], "a non-zero quaternion W P Q R", "0 0 0 0")
         self._state["faulty"] += int(bad.sum())
         return bad
 
