@@ -33,11 +33,14 @@ def camera_rays(q_world_from_cam: np.ndarray, centres: np.ndarray, params: np.nd
     """(C * H * W, 6) float32 rays (origin, direction) for C cameras, rows of each image in order."""
     fx, fy, cx, cy = params
     v, u = np.mgrid[0:height, 0:width]
-    d_cam = np.stack([(u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, np.ones_like(u, dtype=np.float64)], axis=-1)
+    d_cam = np.stack([(u.ravel() + 0.5 - cx) / fx, (v.ravel() + 0.5 - cy) / fy, np.ones(u.size)], axis=1)
     rot = quat_to_matrix(q_world_from_cam)                          # (C, 3, 3)
-    d_world = np.einsum("cij,hwj->chwi", rot, d_cam).reshape(-1, 3)
-    origins = np.repeat(np.asarray(centres, dtype=np.float64), width * height, axis=0)
-    return np.concatenate([origins, d_world], axis=1).astype(np.float32)
+    n = width * height
+    rays = np.empty((len(rot) * n, 6), dtype=np.float32)
+    for k in range(len(rot)):  # einsum, not BLAS: a 3x3 product does not pay for BLAS threads on a busy box
+        rays[k * n:(k + 1) * n, 3:] = np.einsum("pj,ij->pi", d_cam, rot[k])
+        rays[k * n:(k + 1) * n, :3] = np.asarray(centres, dtype=np.float64).reshape(-1, 3)[k]
+    return rays
 
 
 @dataclass
@@ -70,25 +73,26 @@ class Renderer:
         return rgb.reshape(c, height, width, 3), t.reshape(c, height, width)
 
     def shade(self, rays: np.ndarray, t: np.ndarray, prim: np.ndarray) -> np.ndarray:
+        """(N, 3) uint8 colours of N cast rays (black where a ray hits nothing)."""
         s = self.scene
-        out = np.zeros((len(t), 3), dtype=np.float32)
-        hit = np.flatnonzero(prim >= 0)
-        f = prim[hit]
-        d = rays[hit, 3:]
-        th = t[hit]
-        p = rays[hit, :3] + d * th[:, None]
-        col = s.rgb[f].copy()
+        miss = prim < 0
+        f = np.where(miss, 0, prim)
+        d = rays[:, 3:]
+        th = np.where(miss, 0.0, t).astype(np.float32)
+        p = rays[:, :3] + d * th[:, None]
+        col = s.rgb[f]
         mat = s.material[f]
-        glow = np.zeros(len(f), dtype=bool)
         self._floor(col, mat == sc.FLOOR, p)
-        glow |= self._ceiling(col, mat == sc.CEILING, p)
+        glow = self._ceiling(col, mat == sc.CEILING, p)
         self._textured(col, mat, f, p)
-        d_len = np.linalg.norm(d, axis=1)
+        d_len = np.sqrt(np.einsum("ij,ij->i", d, d))
         lambert = np.abs(np.einsum("ij,ij->i", self._normals[f], d)) / d_len
         light = (0.35 + 0.65 * lambert) / (1.0 + 0.004 * (th * d_len) ** 2)
         light[glow] = 1.0
-        out[hit] = col * light[:, None]
-        return (np.clip(out, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+        light[miss] = 0.0
+        col *= light[:, None]
+        np.clip(col, 0.0, 1.0, out=col)
+        return (col * 255.0 + 0.5).astype(np.uint8)
 
     def _floor(self, col: np.ndarray, sel: np.ndarray, p: np.ndarray) -> None:
         q = p[sel]
