@@ -27,6 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from lsi_tools.geometry import position_error, quat_canonical, rotation_error_deg
+from lsi_tools.split import nearest_same_floor
 
 # (position m, rotation deg) pairs of the evaluation conventions; an image counts when BOTH hold.
 THRESHOLDS: tuple[tuple[float, float], ...] = ((0.05, 5.0), (0.25, 2.0), (0.5, 5.0), (5.0, 10.0))
@@ -185,7 +186,7 @@ class Leakage:
     oracle_rot_deg: np.ndarray
     oracle: dict[str, Any]      # summarise_errors of the oracle (test images that have one)
     mean_pose: dict[str, Any]   # summarise_errors of the mean-pose baseline
-    loc_test_to_train_m: np.ndarray  # per test location: distance to the nearest training location
+    loc_test_to_train_m: np.ndarray  # per test location: to the nearest training location on its floor
     train_spacing_m: float | None    # median distance of a training location to its nearest neighbour
     verdict: dict[str, Any]
 
@@ -204,7 +205,7 @@ def analyse(q: np.ndarray, t: np.ndarray, camera: np.ndarray, row_loc: np.ndarra
     mq, mt, mok = mean_pose(q[tr], t[tr], camera[tr], camera[te])
     m_pos, m_rot = pose_errors(mq[mok], mt[mok], q[te[mok]], t[te[mok]])
     loc_te, loc_tr = np.unique(row_loc[te]), np.unique(row_loc[tr])
-    loc_d = _nearest_distance(loc_centre[loc_tr], loc_centre[loc_te])
+    loc_d = nearest_same_floor(loc_centre[loc_tr], loc_centre[loc_te])  # as the splitter measures its gap
     spacing = None
     if len(loc_tr) > 1:
         dd, _ = cKDTree(loc_centre[loc_tr]).query(loc_centre[loc_tr], k=2)
@@ -213,12 +214,6 @@ def analyse(q: np.ndarray, t: np.ndarray, camera: np.ndarray, row_loc: np.ndarra
     verdict = make_verdict(int(np.sum(near.dup_index >= 0)), len(te), loc_d, spacing, oracle, dup_m, dup_deg)
     return Leakage(te, tr, near, o_idx, o_pos, o_rot, oracle, summarise_errors(m_pos, m_rot), loc_d, spacing,
                    verdict)
-
-
-def _nearest_distance(tree_pts: np.ndarray, query: np.ndarray) -> np.ndarray:
-    if len(tree_pts) == 0:
-        return np.full(len(query), np.inf)
-    return cKDTree(tree_pts).query(query, k=1)[0] if len(query) else np.zeros(0)
 
 
 def make_verdict(n_dup: int, n_test: int, loc_test_to_train_m: np.ndarray, train_spacing_m: float | None,
