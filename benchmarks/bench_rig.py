@@ -100,7 +100,7 @@ def run_kapture(d: dict[str, object]) -> tuple[float, int, float]:
     assert all(isinstance(p, kapture.PoseTransform) for p in poses)
     kq = np.array([p.r_raw for p in poses])
     kt = np.array([p.t_raw for p in poses])
-    ours = interpolate_trajectory(t_us[:m] / 1e6, q[:m], c[:m], queries / 1e6)
+    ours = interpolate_trajectory((t_us[:m] - t_us[0]) / 1e6, q[:m], c[:m], (queries - t_us[0]) / 1e6)
     dpos = float(np.abs(kt - ours.centre).max())
     drot = float(rotation_error_deg(kq, ours.q).max())
     print(f"  kapture vs lsi on the subset: max |centre difference| {dpos:.1e} m, rotation {drot:.1e} deg")

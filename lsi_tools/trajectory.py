@@ -85,6 +85,17 @@ def row_line(data: bytes, row: int) -> int:
     return n if data else 1
 
 
+def _strip_comments(data: bytes) -> bytes:
+    """Drop '#' lines. Headers are the common case and are cut off directly; a regex over a whole
+    60 MB file costs more than parsing it."""
+    start = 0
+    while data.startswith(b"#", start) or data.startswith(b"\n", start):
+        nl = data.find(b"\n", start)
+        start = len(data) if nl < 0 else nl + 1
+    body = data[start:] if start else data
+    return _COMMENT.sub(b"", body) if b"#" in body else body
+
+
 def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
     """Columns by pyarrow (kinds: f float64, i int64, s string, t decimal seconds -> int64 ns), or None
     when it cannot read the text."""
@@ -94,7 +105,7 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
 
     if sep == " " and (b"\t" in data or b"  " in data):
         return None
-    text = _COMMENT.sub(b"", data) if b"#" in data else data
+    text = _strip_comments(data)
     types = {"f": pa.float64(), "i": pa.int64(), "s": pa.string(), "t": pa.string()}
     names = [f"c{i}" for i in range(len(kinds))]
     try:
@@ -164,14 +175,21 @@ def _decimal_seconds_to_ns(col: object) -> np.ndarray | None:
     import pyarrow as pa
     import pyarrow.compute as pc
 
-    s = pc.utf8_trim_whitespace(col)
-    if not pc.all(pc.match_substring_regex(s, r"^\d+(\.\d*)?$")).as_py():
+    s = col  # from a single-space table: no whitespace inside a field (anything odd fails the casts below)
+    if pc.any(pc.match_substring(s, "-")).as_py():  # the split below would get the sign of the fraction wrong
         return None
-    s = pc.if_else(pc.match_substring(s, "."), s, pc.binary_join_element_wise(s, ".", ""))
+    dotted = pc.match_substring(s, ".")
+    if not pc.all(dotted).as_py():
+        s = pc.if_else(dotted, s, pc.binary_join_element_wise(s, ".", ""))
     parts = pc.split_pattern(s, ".", max_splits=1)
-    whole = pc.cast(pc.list_element(parts, 0), pa.int64()).to_numpy()
-    frac = pc.utf8_slice_codeunits(pc.utf8_rpad(pc.list_element(parts, 1), 10, "0"), 0, 10)
-    tenth_ns = pc.cast(frac, pa.int64()).to_numpy()   # 10 digits: round the 10th like Decimal does
+    try:  # a cast refuses anything but digits ('1e9', '', 'nan'): the line-by-line reader takes over
+        whole = pc.cast(pc.list_element(parts, 0), pa.int64()).to_numpy()
+        frac = pc.utf8_slice_codeunits(pc.utf8_rpad(pc.list_element(parts, 1), 10, "0"), 0, 10)
+        tenth_ns = pc.cast(frac, pa.int64()).to_numpy()   # 10 digits: round the 10th like Decimal does
+    except (pa.ArrowInvalid, pa.ArrowTypeError):
+        return None
+    if (tenth_ns < 0).any():  # '1.+5': a sign after the point
+        return None
     return whole * 1_000_000_000 + (tenth_ns + 5) // 10
 
 

@@ -110,7 +110,8 @@ class RigCapture:
                                      traj.centre_world, query, max_gap=self.max_gap_ms / 1000.0)
         gid = _shot_groups(query, self.shot_tolerance_ms / 1000.0)
         notes = list(rig.notes)
-        if len(np.unique(gid * len(rig.cameras) + cam_idx)) < len(gid):
+        shot_cam = np.sort(gid * len(rig.cameras) + cam_idx)
+        if (np.diff(shot_cam) == 0).any():
             notes.append(f"warning: some rig shots hold two images of one camera: --shot-tolerance-ms "
                          f"{self.shot_tolerance_ms:g} is too large for this capture")
         keep = np.flatnonzero(res.valid)
@@ -223,7 +224,8 @@ def _check_paths(imgs: ImageList) -> None:
     """Paths stay inside the list's folder and name each image once. A relative path without '..' cannot
     leave the folder, so only the suspicious ones go through the (slow, resolving) inside_root check."""
     rel = pa.array(imgs.rel_path, pa.string())
-    odd = pc.or_(pc.starts_with(rel, "/"), pc.match_substring_regex(rel, r"(^|[/\\])\.\.([/\\]|$)|^[A-Za-z]:|^\\"))
+    odd = pc.or_(pc.or_(pc.starts_with(rel, "/"), pc.starts_with(rel, "\\")),
+                 pc.or_(pc.match_substring(rel, ".."), pc.match_substring(rel, ":")))
     for i in np.flatnonzero(odd.to_numpy(zero_copy_only=False)):
         path, line = imgs.line_of(int(i))
         inside_root(imgs.root, str(imgs.rel_path[i]), path, line)
@@ -247,11 +249,12 @@ def _shot_groups(t: np.ndarray, tol: float) -> np.ndarray:
 
 def _existing(root: Path, rel: np.ndarray) -> np.ndarray:
     """Which listed images exist, by listing each folder once (a stat per image is slow for a million)."""
-    rel_a = pa.array(rel, pa.string())
-    folder = pc.replace_substring_regex(rel_a, r"/?[^/]*$", "")
+    # "./" in front makes every path "<folder>/<name>", so a split from the right always has two parts
+    rel_a = pc.binary_join_element_wise("./", pa.array(rel, pa.string()), "")
+    parts = pc.split_pattern(rel_a, "/", max_splits=1, reverse=True)
+    folder, names = pc.list_element(parts, 0), pc.list_element(parts, 1)
     listing = {d: set(os.listdir(root / d)) for d in pc.unique(folder).to_pylist() if (root / d).is_dir()}
     if not listing:
         return np.zeros(len(rel), bool)
-    return np.array([name in listing.get(d, ()) for d, name in
-                     zip(folder.to_pylist(), pc.replace_substring_regex(rel_a, r"^.*/", "").to_pylist(),
-                         strict=True)], dtype=bool)
+    return np.array([name in listing.get(d, ()) for d, name in zip(folder.to_pylist(), names.to_pylist(),
+                                                                   strict=True)], dtype=bool)
