@@ -114,8 +114,9 @@ def nearest_train(train_q: np.ndarray, train_t: np.ndarray, test_q: np.ndarray, 
     view_i, view_deg, view_m = none_i.copy(), none_d.copy(), none_d.copy()
     dup_i, dup_d, dup_a = none_i.copy(), none_d.copy(), none_d.copy()
     radius = max(reach, dup_m)
-    for lo in range(0, n, BLOCK):
-        hi = min(lo + BLOCK, n)
+    block = _block_size(tree, test_t, radius)
+    for lo in range(0, n, block):
+        hi = min(lo + block, n)
         pairs = cKDTree(test_t[lo:hi]).sparse_distance_matrix(tree, radius, output_type="ndarray")
         i, j, d = pairs["i"] + lo, pairs["j"], pairs["v"]
         ang = rotation_error_deg(test_q[i], train_q[j])
@@ -124,7 +125,14 @@ def nearest_train(train_q: np.ndarray, train_t: np.ndarray, test_q: np.ndarray, 
     return Nearest(index.astype(np.int64), dist, view_i, view_deg, view_m, dup_i, dup_d, dup_a)
 
 
-BLOCK = 2048  # test images per block of the pair search
+PAIR_BUDGET = 4_000_000  # (test, training) pairs held at once by the pair search (~300 MB with angles)
+
+
+def _block_size(tree: cKDTree, test_t: np.ndarray, radius: float) -> int:
+    """Test images per block so that a block holds about PAIR_BUDGET pairs (estimated on a sample)."""
+    sample = test_t[:: max(1, len(test_t) // 256)]
+    per_image = float(np.mean(tree.query_ball_point(sample, radius, return_length=True)))
+    return int(np.clip(PAIR_BUDGET / max(per_image, 1.0), 1, len(test_t)))
 
 
 def _first_per_row(i: np.ndarray, j: np.ndarray, d: np.ndarray, ang: np.ndarray, keep: np.ndarray,

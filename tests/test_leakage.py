@@ -192,19 +192,24 @@ def tum_lsi(navvis_root, tmp_path_factory):
     return out
 
 
-def leakage_of(root, split):
+@pytest.fixture(scope="module")
+def real_reports(tum_lsi):
+    """split name -> (report JSON, its leakage data), through `lsi validate --split NAME --json FILE`."""
     import json
 
     from lsi_tools.cli import main
 
-    path = root.parent / f"{split}.json"
-    assert main(["validate", str(root), "--split", split, "--json", str(path), "--overwrite"]) == 0
-    doc = json.loads(path.read_text())
-    return doc, next(s for s in doc["sections"] if s["id"] == "leakage")["data"]
+    out = {}
+    for split in ("official", "spatial-2m"):
+        path = tum_lsi.parent / f"{split}.json"
+        assert main(["validate", str(tum_lsi), "--split", split, "--json", str(path)]) == 0
+        doc = json.loads(path.read_text())
+        out[split] = doc, next(s for s in doc["sections"] if s["id"] == "leakage")["data"]
+    return out
 
 
-def test_real_official_split_finds_00157_near_duplicate_and_oracle(tum_lsi):
-    doc, data = leakage_of(tum_lsi, "official")
+def test_real_official_split_finds_00157_near_duplicate_and_oracle(real_reports):
+    doc, data = real_reports["official"]
     pairs = data["near_duplicates"]["pairs"]
     # FORMATS.md: test location 00157 is 6-7 mm from training location 00158; all five cameras pair up.
     assert {(p[0][-10:], p[1][-10:]) for p in pairs} == {(f"00157-cam{k}", f"00158-cam{k}") for k in range(5)}
@@ -215,10 +220,31 @@ def test_real_official_split_finds_00157_near_duplicate_and_oracle(tum_lsi):
     assert doc["verdict"]["level"] == "high" and "near-duplicate" in doc["verdict"]["line"]
 
 
-def test_real_spatial_split_has_no_near_duplicates_and_a_worse_oracle(tum_lsi):
-    _, official = leakage_of(tum_lsi, "official")
-    doc, data = leakage_of(tum_lsi, "spatial-2m")
+def test_real_spatial_split_has_no_near_duplicates_and_a_worse_oracle(real_reports):
+    _, official = real_reports["official"]
+    doc, data = real_reports["spatial-2m"]
     assert data["near_duplicates"]["count"] == 0
     assert data["oracle"]["median_position_m"] > 2.0 * official["oracle"]["median_position_m"]
     assert data["oracle"]["median_rotation_deg"] > 5.0 * official["oracle"]["median_rotation_deg"]
     assert doc["verdict"]["level"] == "low"
+
+
+def test_nearest_train_matches_brute_force_in_small_blocks(monkeypatch):
+    rng = np.random.default_rng(3)
+    train_t, test_t = rng.uniform(0, 4, (150, 3)), rng.uniform(0, 4, (60, 3))
+    train_t[:3] = test_t[:3] + [0.01, 0, 0]  # three near-duplicates (same rotation below)
+    train_q = np.array([yaw_q(a) for a in rng.uniform(-180, 180, 150)])
+    test_q = np.array([yaw_q(a) for a in rng.uniform(-180, 180, 60)])
+    train_q[:3] = test_q[:3]
+    monkeypatch.setattr(lk, "PAIR_BUDGET", 50)  # a handful of test images per block
+    n = lk.nearest_train(train_q, train_t, test_q, test_t)
+    # Brute force: the full distance matrix and yaw differences (all rotations are about z).
+    d = np.linalg.norm(test_t[:, None] - train_t[None], axis=2)
+    yaw = lambda q: np.degrees(2 * np.arctan2(q[:, 3], q[:, 0]))  # noqa: E731
+    diff = np.abs((yaw(test_q)[:, None] - yaw(train_q)[None] + 180) % 360 - 180)
+    np.testing.assert_allclose(n.dist_m, d.min(1), atol=1e-12)
+    ang = np.where(d <= 2.0, diff, np.inf)
+    np.testing.assert_allclose(n.view_deg, ang.min(1), atol=1e-9)
+    dup = (d < 0.05) & (diff < 2.0)
+    np.testing.assert_array_equal(n.dup_index >= 0, dup.any(1))
+    np.testing.assert_array_equal(n.dup_index[:3], [0, 1, 2])
