@@ -2,7 +2,8 @@
 
 The HTML embeds its figures as PNG data URIs and loads nothing else, so it opens offline and can be mailed.
 It is rendered from the JSON alone, which is why later stages (regressor results, exports) can add a
-section to an existing report with ``add_section`` and get both files updated.
+section to an existing report with ``add_section`` and get both files updated; ``new_figure`` and
+``figure_entry`` make a section's pictures the same way the validation report makes its own.
 
 Document (JSON)::
 
@@ -184,7 +185,8 @@ def render_html(doc: dict[str, Any]) -> str:
 
 
 # --------------------------------------------------------------------------- figures
-def _figure(w: float, h: float) -> Any:
+def new_figure(w: float, h: float) -> Any:
+    """A matplotlib Figure (w x h inches, Agg canvas, no pyplot state) for a section's picture."""
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -199,6 +201,11 @@ def _png(fig: Any) -> str:
     buf = _io.BytesIO()
     fig.savefig(buf, format="png")
     return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def figure_entry(fig: Any, title: str, data: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A section's figure entry from a matplotlib Figure (e.g. one made with ``new_figure``)."""
+    return {"title": title, "png_base64": _png(fig), **({"data": data} if data is not None else {})}
 
 
 def draw(plot: dict[str, Any], section: dict[str, Any]) -> dict[str, Any]:
@@ -220,7 +227,7 @@ def _map(plot: dict[str, Any]) -> dict[str, Any]:
     # One sampling rate for all labels keeps the picture's densities true; a small label keeps at
     # least a tenth of the budget so that a few test images do not vanish.
     rate = min(1.0, MAX_MAP_POINTS / max(len(labels), 1))
-    fig = _figure(9, 7)
+    fig = new_figure(9, 7)
     ax = fig.add_subplot()
     shown = {}
     span = float(np.ptp(xy, axis=0).max()) if len(xy) else 1.0
@@ -251,7 +258,7 @@ def _hist(plot: dict[str, Any]) -> dict[str, Any]:
     v = np.asarray(plot["values"], np.float64)
     v = v[np.isfinite(v)]
     counts, edges = np.histogram(v, bins=40) if len(v) else (np.zeros(0, int), np.zeros(0))
-    fig = _figure(8, 3.6)
+    fig = new_figure(8, 3.6)
     ax = fig.add_subplot()
     if len(v):
         ax.stairs(counts, edges, fill=True, color=COLOURS["test"], alpha=0.8)
@@ -267,7 +274,7 @@ def _hist(plot: dict[str, Any]) -> dict[str, Any]:
 def _bars(plot: dict[str, Any], table: dict[str, Any]) -> dict[str, Any]:
     cols = table["columns"][1:-1]  # key column first, 'all' last
     rows = sorted(table["rows"], key=lambda r: -r[-1])[:MAX_BARS]
-    fig = _figure(8, max(2.0, 0.28 * len(rows) + 1.2))
+    fig = new_figure(8, max(2.0, 0.28 * len(rows) + 1.2))
     ax = fig.add_subplot()
     left = np.zeros(len(rows))
     for j, c in enumerate(cols):

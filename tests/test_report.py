@@ -157,3 +157,14 @@ def test_big_map_is_downsampled_but_counted_in_full(monkeypatch):
     assert f"of {n} images" in fig["title"]
     small = dict(plot, labels=np.where(np.arange(n) < 100, "test", "train"))
     assert report.draw(small, {})["data"]["shown_of_total"]["test"] == [30, 100]  # 100 * 0.06 = 6 < 30
+
+
+def test_figure_helpers_for_later_sections(written, tmp_path):
+    fig = report.new_figure(3, 2)
+    fig.add_subplot().plot([0, 1], [1, 0])
+    entry = report.figure_entry(fig, "loss", {"epochs": [0, 1]})
+    assert base64.b64decode(entry["png_base64"])[:4] == b"\x89PNG" and entry["data"] == {"epochs": [0, 1]}
+    jj, hh = tmp_path / "r.json", tmp_path / "r.html"
+    jj.write_text(written[1].read_text())
+    report.add_section(jj, {"id": "train", "title": "Training", "figures": [entry]}, html_path=hh)
+    assert entry["png_base64"] in hh.read_text()
