@@ -112,11 +112,19 @@ def write_report(doc: dict[str, Any], json_path: str | Path | None = None, html_
     """Write the document as JSON and/or HTML, each atomically; existing files only with ``overwrite``."""
     targets = [(Path(p), kind) for p, kind in ((json_path, "json"), (html_path, "html")) if p is not None]
     for p, _ in targets:
-        if p.exists() and not overwrite:
-            raise OutputExistsError(p)
+        check_target(p, overwrite)
     for p, kind in targets:
         text = json.dumps(doc, indent=1, allow_nan=False) + "\n" if kind == "json" else render_html(doc)
         _write_atomic(p, text)
+
+
+def check_target(path: str | Path, overwrite: bool) -> None:
+    """A report file may be written at ``path``: its folder exists and it does not (unless overwrite)."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise OutputExistsError(path)
+    if not path.parent.is_dir():
+        raise LsiError(f"{path}: cannot write the report, folder {path.parent} does not exist")
 
 
 def _write_atomic(path: Path, text: str) -> None:

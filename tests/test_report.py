@@ -133,6 +133,12 @@ def test_report_files_are_not_overwritten(written, capsys):
     assert "already exists (pass --overwrite" in capsys.readouterr().err
 
 
+def test_report_into_missing_folder_is_one_line(written, tmp_path, capsys):
+    assert main(["validate", str(written[0]), "--html", str(tmp_path / "no" / "r.html")]) == 1
+    e = capsys.readouterr().err
+    assert e.count("\n") == 1 and "does not exist" in e
+
+
 def test_no_split_report_has_overview_map(tmp_path):
     root = io.write_dataset(tmp_path / "ds", grid_frames(3, 2), minimal_manifest()).root
     h = tmp_path / "r.html"

@@ -23,13 +23,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lsi_tools.errors import OutputExistsError
-    from lsi_tools.report import build_document, write_report
+    from lsi_tools.report import build_document, check_target, write_report
     from lsi_tools.validate import validate_dataset
 
     for path in (args.json, args.html):
-        if path is not None and path.exists() and not args.overwrite:
-            raise OutputExistsError(path)  # before the work, not after it
+        if path is not None:
+            check_target(path, args.overwrite)  # before the work, not after it
     report = validate_dataset(args.out, split=args.split)
     style = {"error": "red", "warning": "yellow", "info": "cyan"}
     for f in report.findings:
