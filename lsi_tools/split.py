@@ -24,7 +24,7 @@ from lsi_tools.schema import pose_arrays
 FLOOR_DZ = 2.0        # m: beyond this height difference two locations are on different floors
 SAME_PLACE = 0.25     # m: closer locations (e.g. the trolley standing still) always share a split
 FRACTION_TOL = 0.02   # spatial split: |achieved - requested| test fraction stays within this
-_K = 16               # neighbours examined per point before falling back to an exhaustive ball query
+_K = 16               # neighbours examined per point at first (more only where other floors crowd them out)
 
 
 @dataclass(frozen=True)
@@ -54,27 +54,50 @@ def locations(frames: pa.Table) -> Locations:
 
 
 def nearest_same_floor(tree_pts: np.ndarray, query: np.ndarray, upper: float = np.inf) -> np.ndarray:
-    """Distance from each query point to the nearest tree point on the same floor (inf if none <= upper)."""
+    """Distance from each query point to the nearest tree point on the same floor (inf if none <= upper).
+
+    Exact. Heights are cut into bands of FLOOR_DZ; every same-floor candidate of a query lies in its own band
+    or the two beside it, so each band is searched in a KD-tree of just those three bands (floors of a
+    building are usually further apart, so other floors rarely get in the way).
+    """
+    best = np.full(len(query), np.inf)
     if len(tree_pts) == 0 or len(query) == 0:
-        return np.full(len(query), np.inf)
+        return best
+    t_band = np.floor(tree_pts[:, 2] / FLOOR_DZ).astype(np.int64)
+    q_band = np.floor(query[:, 2] / FLOOR_DZ).astype(np.int64)
+    t_order = np.argsort(t_band, kind="stable")
+    t_sorted = t_band[t_order]
+    for band in np.unique(q_band):
+        qi = np.flatnonzero(q_band == band)
+        lo, hi = np.searchsorted(t_sorted, [band - 1, band + 2])
+        if hi > lo:
+            best[qi] = _nearest_dz(tree_pts[t_order[lo:hi]], query[qi], upper)
+    return best
+
+
+def _nearest_dz(tree_pts: np.ndarray, query: np.ndarray, upper: float) -> np.ndarray:
+    """k-nearest search keeping |dz| <= FLOOR_DZ; points whose k nearest are all on other floors are asked
+    again with 4x the k (in chunks, to bound memory) until found or every tree point has been seen."""
     tree = cKDTree(tree_pts)
+    best = np.full(len(query), np.inf)
+    todo = np.arange(len(query))
     k = min(_K, len(tree_pts))
-    d, i = tree.query(query, k=k, distance_upper_bound=upper)
-    d, i = d.reshape(len(query), k), i.reshape(len(query), k)
-    found = np.isfinite(d)
-    dz = np.abs(tree_pts[np.where(found, i, 0), 2] - query[:, 2:3])
-    ok = found & (dz <= FLOOR_DZ)
-    best = np.where(ok, d, np.inf).min(axis=1)
-    # Every one of the k neighbours was on another floor: look further for this (rare) point.
-    unsure = np.flatnonzero(~ok.any(axis=1) & found.all(axis=1))
-    for j in unsure:  # rare: only points with >= 16 closer points on other floors
-        cand = tree.query_ball_point(query[j], r=upper if np.isfinite(upper) else np.inf)
-        if not np.isfinite(upper):
-            cand = range(len(tree_pts))
-        cand = np.asarray(list(cand), dtype=np.int64)
-        same = cand[np.abs(tree_pts[cand, 2] - query[j, 2]) <= FLOOR_DZ]
-        if len(same):
-            best[j] = np.linalg.norm(tree_pts[same] - query[j], axis=1).min()
+    while len(todo):
+        chunk = max(1, (1 << 22) // k)
+        still = []
+        for s in range(0, len(todo), chunk):
+            idx = todo[s:s + chunk]
+            d, i = tree.query(query[idx], k=k, distance_upper_bound=upper)
+            d, i = d.reshape(len(idx), k), i.reshape(len(idx), k)
+            found = np.isfinite(d)
+            dz = np.abs(tree_pts[np.where(found, i, 0), 2] - query[idx, 2:3])
+            ok = found & (dz <= FLOOR_DZ)
+            best[idx] = np.where(ok, d, np.inf).min(axis=1)
+            still.append(idx[~ok.any(axis=1) & found.all(axis=1)])  # all k seen were other floors
+        todo = np.concatenate(still)
+        if k == len(tree_pts):
+            break
+        k = min(4 * k, len(tree_pts))
     return best
 
 
@@ -181,7 +204,14 @@ def spatial_split(frames: pa.Table, test_fraction: float, min_gap: float, seed: 
     g_centre /= g_count[:, None]
     cell_xy = np.floor(g_centre[:, :2] / size).astype(np.int64)
     cell_z = np.floor(g_centre[:, 2] / FLOOR_DZ).astype(np.int64)  # floors get cells of their own
-    _, cell = np.unique(np.stack([cell_xy[:, 0], cell_xy[:, 1], cell_z], 1), axis=0, return_inverse=True)
+    # One integer key per (x, y, floor) cell: np.unique on rows (axis=0) is ~10x slower than on integers.
+    parts = [v - v.min() for v in (cell_xy[:, 0], cell_xy[:, 1], cell_z)]
+    spans = [int(v.max()) + 1 for v in parts]
+    if spans[0] * spans[1] * spans[2] < 2**62:
+        key = (parts[0] * spans[1] + parts[1]) * spans[2] + parts[2]
+        _, cell = np.unique(key, return_inverse=True)
+    else:  # coordinates too spread for one int64 key
+        _, cell = np.unique(np.stack(parts, 1), axis=0, return_inverse=True)
     cell = cell.ravel()
     rng = np.random.default_rng(seed)
     cell_rank = rng.permutation(cell.max() + 1)[cell]
