@@ -147,3 +147,19 @@ def test_real_spatial_min_gap_2(navvis_root, tmp_path):
     by_loc = labels_by_location(ds.frames, res)
     assert len(by_loc) == 219 and all(len(v) == 1 for v in by_loc.values())
     assert sum(a["locations"].values()) == 219
+
+
+@pytest.mark.parametrize("crowd", [0, 15, 16, 100, 5000])
+def test_nearest_same_floor_exact_when_other_floors_crowd(crowd):
+    from lsi_tools.split import nearest_same_floor
+
+    rng = np.random.default_rng(crowd)
+    # `crowd` points 2.5 m above the query (another floor), all closer than the one same-floor point 7 m away.
+    above = np.column_stack([rng.uniform(-0.5, 0.5, (crowd, 2)), np.full(crowd, 2.5)])
+    same = np.array([[7.0, 0.0, 0.3]])  # dz 0.3: same floor
+    tree = np.vstack([above, same]) if crowd else same
+    query = np.array([[0.0, 0.0, 0.0], [7.0, 0.0, 10.0]])  # the second has nothing on its floor
+    d = nearest_same_floor(tree, query)
+    assert d[0] == pytest.approx(np.hypot(7.0, 0.3), abs=1e-12)
+    assert d[1] == np.inf
+    assert nearest_same_floor(tree, query[:1], upper=5.0)[0] == np.inf  # beyond the bound: none
