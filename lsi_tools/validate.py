@@ -1,5 +1,11 @@
 """Checks of a dataset folder -> a Report (findings plus numbers). Nothing here prints.
 
+Integrity: manifest keys and schema version; frame schema, finite poses, unit and canonical quaternions,
+unique ids, lat/lon ranges; image files (inside the folder, present, header readable, size as in the
+table; only the header is read); intrinsics (COLMAP model, param count, focal > 0, principal point inside
+the image); one model and size per camera_id within a sequence. With a split, ``splitcheck`` adds the
+split's checks and ``leakage`` the leakage analysis; ``report`` turns the Report into JSON and HTML.
+
 Findings are 'error' (the data is wrong: exit 1), 'warning' (worth a look) or 'info' (a fact, e.g.
 "poses only"). Messages name the row and the image_id so a user can find the culprit.
 """
