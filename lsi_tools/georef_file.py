@@ -27,7 +27,7 @@ import numpy as np
 from lsi_tools.errors import SourceLayoutError
 from lsi_tools.geo import Georef, lonlat_to_crs
 from lsi_tools.geometry import DegenerateInputError, Sim3, quat_normalize, umeyama
-from lsi_tools.rigfiles import QUAT_TOL, _get, _line, _numbers, load_lined
+from lsi_tools.rigfiles import QUAT_TOL, get_field, get_numbers, line_of, load_lined
 
 
 @dataclass(frozen=True)
@@ -48,13 +48,13 @@ def _check_crs(path: Path, doc: Any) -> str:
     from pyproj import CRS
     from pyproj.exceptions import CRSError
 
-    crs = _get(path, doc, "crs", str, "a PROJ string or 'EPSG:xxxx'")
+    crs = get_field(path, doc, "crs", str, "a PROJ string or 'EPSG:xxxx'")
     try:
         c = CRS.from_user_input(crs)
     except CRSError as e:
-        raise SourceLayoutError(path, _line(doc, "crs"), "a CRS pyproj understands", f"{crs!r} ({e})") from None
+        raise SourceLayoutError(path, line_of(doc, "crs"), "a CRS pyproj understands", f"{crs!r} ({e})") from None
     if not c.is_projected:
-        raise SourceLayoutError(path, _line(doc, "crs"), "a projected CRS in metres (a Sim3 cannot map into "
+        raise SourceLayoutError(path, line_of(doc, "crs"), "a projected CRS in metres (a Sim3 cannot map into "
                                 "degrees)", crs)
     return crs
 
@@ -65,27 +65,27 @@ def read_georef_file(path: Path) -> GeorefFile:
         raise SourceLayoutError(path, None, "a geo-reference file", "no such file")
     doc = load_lined(path)
     crs = _check_crs(path, doc)
-    datum = str(_get(path, doc, "vertical_datum", str, "a name", "unknown"))
+    datum = str(get_field(path, doc, "vertical_datum", str, "a name", "unknown"))
     if "crs_from_world" in doc:
-        sim = _get(path, doc, "crs_from_world", dict, "{scale, q_wxyz, t}")
-        scale = float(_get(path, sim, "scale", (int, float), "a positive number"))
+        sim = get_field(path, doc, "crs_from_world", dict, "{scale, q_wxyz, t}")
+        scale = float(get_field(path, sim, "scale", (int, float), "a positive number"))
         if not scale > 0:
-            raise SourceLayoutError(path, _line(sim, "scale"), "a positive scale", repr(scale))
-        q = _numbers(path, sim, "q_wxyz", 4, "[w, x, y, z]")
+            raise SourceLayoutError(path, line_of(sim, "scale"), "a positive scale", repr(scale))
+        q = get_numbers(path, sim, "q_wxyz", 4, "4 numbers (w, x, y, z)")
         if not abs(np.linalg.norm(q) - 1.0) <= QUAT_TOL:
-            raise SourceLayoutError(path, _line(sim, "q_wxyz"), "a rotation quaternion (unit norm)",
+            raise SourceLayoutError(path, line_of(sim, "q_wxyz"), "a rotation quaternion (unit norm)",
                                     f"norm {np.linalg.norm(q):.6g}")
-        t = _numbers(path, sim, "t", 3, "[E, N, h]")
+        t = get_numbers(path, sim, "t", 3, "(E, N, h)")
         crs_from_world = Sim3(scale, quat_normalize(q)[0], t)
         doc_txt = "crs_from_world given in the geo-reference file"
         return GeorefFile(Georef(crs, crs_from_world, datum, doc_txt), "crs_from_world")
-    pts = _get(path, doc, "control_points", list, "a list of {world, crs|lla} pairs")
+    pts = get_field(path, doc, "control_points", list, "a list of {world, crs|lla} pairs")
     world, target = _control_points(path, crs, pts)
-    fit_scale = bool(_get(path, doc, "fit_scale", bool, "true or false", True))
+    fit_scale = bool(get_field(path, doc, "fit_scale", bool, "true or false", True))
     try:
         crs_from_world, residuals = umeyama(world, target, with_scale=fit_scale)
     except DegenerateInputError as e:
-        raise SourceLayoutError(path, _line(doc, "control_points"), "at least 3 control points that are not "
+        raise SourceLayoutError(path, line_of(doc, "control_points"), "at least 3 control points that are not "
                                 "collinear", str(e)) from None
     doc_txt = (f"crs_from_world fitted to {len(world)} control points (Umeyama, "
                f"{'similarity' if fit_scale else 'rigid'}); max residual {residuals.max():.4f} m")
@@ -96,18 +96,18 @@ def _control_points(path: Path, crs: str, pts: list[Any]) -> tuple[np.ndarray, n
     world, target = np.empty((len(pts), 3)), np.empty((len(pts), 3))
     lla_rows = []
     for i, p in enumerate(pts):
-        world[i] = _numbers(path, p, "world", 3, "[x, y, z] in the SLAM world frame")
+        world[i] = get_numbers(path, p, "world", 3, "(x, y, z) in the SLAM world frame")
         if "crs" in p:
-            target[i] = _numbers(path, p, "crs", 3, "[E, N, h] in the CRS")
+            target[i] = get_numbers(path, p, "crs", 3, "(E, N, h) in the CRS")
         elif "lla" in p:
-            lat, lon, alt = _numbers(path, p, "lla", 3, "[lat, lon, alt] in degrees and metres")
+            lat, lon, alt = get_numbers(path, p, "lla", 3, "(lat, lon, alt) in degrees and metres")
             if not (-90 <= lat <= 90 and -180 <= lon <= 360):
-                raise SourceLayoutError(path, _line(p, "lla"), "latitude in [-90, 90] and longitude in degrees",
+                raise SourceLayoutError(path, line_of(p, "lla"), "latitude in [-90, 90] and longitude in degrees",
                                         f"{lat}, {lon}")
             target[i] = (lon, lat, alt)
             lla_rows.append(i)
         else:
-            raise SourceLayoutError(path, _line(p), "'crs: [E, N, h]' or 'lla: [lat, lon, alt]'", "neither")
+            raise SourceLayoutError(path, line_of(p), "crs (E, N, h) or lla (lat, lon, alt)", "neither")
     if lla_rows:
         e, n = lonlat_to_crs(crs, target[lla_rows, 0], target[lla_rows, 1])
         target[lla_rows, 0], target[lla_rows, 1] = e, n

@@ -136,7 +136,7 @@ def load_lined(path: Path) -> Any:
                                 str(getattr(e, "problem", e))) from None
 
 
-def _line(obj: Any, key: Any = None) -> int | None:
+def line_of(obj: Any, key: Any = None) -> int | None:
     if key is not None and hasattr(obj, "lines"):
         try:
             return int(obj.lines[key])
@@ -145,25 +145,25 @@ def _line(obj: Any, key: Any = None) -> int | None:
     return getattr(obj, "line", None)
 
 
-def _get(path: Path, obj: Any, key: str, kind: type | tuple[type, ...], what: str, default: Any = ...) -> Any:
+def get_field(path: Path, obj: Any, key: str, kind: type | tuple[type, ...], what: str, default: Any = ...) -> Any:
     if not isinstance(obj, dict):
-        raise SourceLayoutError(path, _line(obj), f"a mapping with {key!r}", type(obj).__name__)
+        raise SourceLayoutError(path, line_of(obj), f"a mapping with {key!r}", type(obj).__name__)
     if key not in obj:
         if default is not ...:
             return default
-        raise SourceLayoutError(path, _line(obj), f"{key!r} ({what})", "no such key")
+        raise SourceLayoutError(path, line_of(obj), f"{key!r} ({what})", "no such key")
     v = obj[key]
     bool_ok = kind is bool or (isinstance(kind, tuple) and bool in kind)
     if not isinstance(v, kind) or (isinstance(v, bool) and not bool_ok):
-        raise SourceLayoutError(path, _line(obj, key), f"{key!r}: {what}", repr(v)[:60])
+        raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: {what}", repr(v)[:60])
     return v
 
 
-def _numbers(path: Path, obj: Any, key: str, n: int | None, what: str) -> np.ndarray:
-    v = _get(path, obj, key, list, what)
+def get_numbers(path: Path, obj: Any, key: str, n: int | None, what: str) -> np.ndarray:
+    v = get_field(path, obj, key, list, what)
     if (n is not None and len(v) != n) or not all(isinstance(x, int | float) and not isinstance(x, bool)
                                                   for x in v):
-        raise SourceLayoutError(path, _line(obj, key), f"{key!r}: {what}", repr(v)[:60])
+        raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: {what}", repr(v)[:60])
     return np.asarray(v, dtype=np.float64)
 
 
@@ -176,14 +176,14 @@ def _unit_quat(path: Path, line: int | None, q: np.ndarray) -> np.ndarray:
 
 def _rigid(path: Path, obj: Any, key: str) -> tuple[np.ndarray, np.ndarray]:
     """(q, t) of a 4x4 row-major rigid transform (Kalibr's T_*), refusing a non-rotation."""
-    rows = _get(path, obj, key, list, "a 4x4 matrix")
+    rows = get_field(path, obj, key, list, "a 4x4 matrix")
     m = np.asarray(rows, dtype=object)
     if m.shape != (4, 4) or not all(isinstance(x, int | float) for x in m.ravel()):
-        raise SourceLayoutError(path, _line(obj, key), f"{key!r}: a 4x4 matrix of numbers", repr(rows)[:60])
+        raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: a 4x4 matrix of numbers", repr(rows)[:60])
     m = m.astype(np.float64)
     rot, dev = orthonormalize(m[:3, :3])
     if not dev[0] <= MATRIX_TOL or not np.allclose(m[3], [0, 0, 0, 1]):
-        raise SourceLayoutError(path, _line(obj, key), f"{key!r}: a rotation (entries within {MATRIX_TOL:g} of "
+        raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: a rotation (entries within {MATRIX_TOL:g} of "
                                 "an orthonormal matrix with det +1) and a last row 0 0 0 1",
                                 f"deviation {dev[0]:.3g}")
     return matrix_to_quat(rot)[0], m[:3, 3].copy()
@@ -214,7 +214,7 @@ def detect_rig_format(path: Path, doc: Any) -> str:
         return "kalibr"
     if isinstance(doc, list) and doc and isinstance(doc[0], dict) and "cameras" in doc[0]:
         return "colmap"
-    raise SourceLayoutError(path, _line(doc), "an lsi rig file (lsi_rig: 1), a Kalibr camchain (cam0: ...) or a "
+    raise SourceLayoutError(path, line_of(doc), "an lsi rig file (lsi_rig: 1), a Kalibr camchain (cam0: ...) or a "
                             "COLMAP rig_config.json (a list of {cameras: [...]})", type(doc).__name__)
 
 
@@ -227,53 +227,53 @@ def _check_unique(path: Path, ids: list[str], lines: list[int | None]) -> None:
 
 
 def _intrinsics(path: Path, cam: Any) -> tuple[str | None, int | None, int | None, tuple[float, ...] | None]:
-    model = _get(path, cam, "model", (str, type(None)), "a COLMAP camera model name or null", None)
+    model = get_field(path, cam, "model", (str, type(None)), "a COLMAP camera model name or null", None)
     if model is None:
         return None, None, None, None
     if model not in COLMAP_PARAMS:
-        raise SourceLayoutError(path, _line(cam, "model"), "a COLMAP camera model name", repr(model))
-    width = _get(path, cam, "width", int, "the image width in pixels")
-    height = _get(path, cam, "height", int, "the image height in pixels")
-    params = _numbers(path, cam, "params", COLMAP_PARAMS[model], f"{COLMAP_PARAMS[model]} numbers for {model}")
+        raise SourceLayoutError(path, line_of(cam, "model"), "a COLMAP camera model name", repr(model))
+    width = get_field(path, cam, "width", int, "the image width in pixels")
+    height = get_field(path, cam, "height", int, "the image height in pixels")
+    params = get_numbers(path, cam, "params", COLMAP_PARAMS[model], f"{COLMAP_PARAMS[model]} numbers for {model}")
     return model, width, height, tuple(float(x) for x in params)
 
 
 def _read_lsi(path: Path, doc: Any) -> Rig:
-    version = _get(path, doc, "lsi_rig", int, "the rig file version 1")
+    version = get_field(path, doc, "lsi_rig", int, "the rig file version 1")
     if version != 1:
-        raise SourceLayoutError(path, _line(doc, "lsi_rig"), "lsi_rig: 1", str(version))
-    rig_id = str(_get(path, doc, "rig_id", (str, int), "the rig's name"))
-    cams = _get(path, doc, "cameras", list, "a list of cameras")
+        raise SourceLayoutError(path, line_of(doc, "lsi_rig"), "lsi_rig: 1", str(version))
+    rig_id = str(get_field(path, doc, "rig_id", (str, int), "the rig's name"))
+    cams = get_field(path, doc, "cameras", list, "a list of cameras")
     if not cams:
-        raise SourceLayoutError(path, _line(doc, "cameras"), "at least one camera", "an empty list")
+        raise SourceLayoutError(path, line_of(doc, "cameras"), "at least one camera", "an empty list")
     out = []
     for cam in cams:
-        cid = str(_get(path, cam, "id", (str, int), "the camera id used in the image list"))
-        pose = _get(path, cam, "rig_from_cam", dict, "{q_wxyz: [w, x, y, z], t: [x, y, z]}")
-        q = _unit_quat(path, _line(pose, "q_wxyz"), _numbers(path, pose, "q_wxyz", 4, "[w, x, y, z]"))
-        t = _numbers(path, pose, "t", 3, "the camera centre [x, y, z] in the rig frame (m)")
+        cid = str(get_field(path, cam, "id", (str, int), "the camera id used in the image list"))
+        pose = get_field(path, cam, "rig_from_cam", dict, "a mapping with q_wxyz (w, x, y, z) and t (x, y, z)")
+        q = _unit_quat(path, line_of(pose, "q_wxyz"), get_numbers(path, pose, "q_wxyz", 4, "4 numbers (w, x, y, z)"))
+        t = get_numbers(path, pose, "t", 3, "the camera centre (x, y, z) in the rig frame (m)")
         model, width, height, params = _intrinsics(path, cam)
-        offset = float(_get(path, cam, "time_offset_ms", (int, float), "milliseconds", 0.0))
-        ceiling = _get(path, cam, "is_ceiling", (bool, type(None)), "true or false", None)
+        offset = float(get_field(path, cam, "time_offset_ms", (int, float), "milliseconds", 0.0))
+        ceiling = get_field(path, cam, "is_ceiling", (bool, type(None)), "true or false", None)
         out.append(RigCamera(cid, q, t, model, width, height, params, offset, ceiling))
-    _check_unique(path, [c.id for c in out], [_line(c) for c in cams])
+    _check_unique(path, [c.id for c in out], [line_of(c) for c in cams])
     return Rig(rig_id, tuple(out), path, "lsi", "as defined by the rig file")
 
 
 def _kalibr_intrinsics(path: Path, name: str, cam: Any, notes: list[str]
                        ) -> tuple[str | None, int | None, int | None, tuple[float, ...] | None]:
-    res = _numbers(path, cam, "resolution", 2, "[width, height]")
+    res = get_numbers(path, cam, "resolution", 2, "(width, height)")
     width, height = int(res[0]), int(res[1])
-    model = _get(path, cam, "camera_model", str, "pinhole, omni, ds or eucm")
-    dist = _get(path, cam, "distortion_model", str, "none, radtan, equidistant or fov", "none")
-    intr = _numbers(path, cam, "intrinsics", None, "a list of numbers")
+    model = get_field(path, cam, "camera_model", str, "pinhole, omni, ds or eucm")
+    dist = get_field(path, cam, "distortion_model", str, "none, radtan, equidistant or fov", "none")
+    intr = get_numbers(path, cam, "intrinsics", None, "a list of numbers")
     if model != "pinhole" or dist not in KALIBR_DISTORTION:
         notes.append(f"warning: {name}: Kalibr model {model}/{dist} has no COLMAP equivalent; intrinsics left null")
         return None, width, height, None
     colmap, n_dist = KALIBR_DISTORTION[dist]
-    coeffs = _numbers(path, cam, "distortion_coeffs", None, "distortion coefficients") if n_dist else np.zeros(0)
+    coeffs = get_numbers(path, cam, "distortion_coeffs", None, "distortion coefficients") if n_dist else np.zeros(0)
     if len(intr) != 4 or len(coeffs) != n_dist:
-        raise SourceLayoutError(path, _line(cam, "intrinsics"), f"4 intrinsics and {n_dist} {dist} coefficients",
+        raise SourceLayoutError(path, line_of(cam, "intrinsics"), f"4 intrinsics and {n_dist} {dist} coefficients",
                                 f"{len(intr)} and {len(coeffs)}")
     return colmap, width, height, tuple(float(x) for x in np.concatenate([intr, coeffs]))
 
@@ -281,17 +281,17 @@ def _kalibr_intrinsics(path: Path, name: str, cam: Any, notes: list[str]
 def _read_kalibr(path: Path, doc: Any, rig_frame: str) -> Rig:
     names = sorted((k for k in doc if re.fullmatch(r"cam\d+", str(k))), key=lambda k: int(k[3:]))
     if names != [f"cam{i}" for i in range(len(names))]:
-        raise SourceLayoutError(path, _line(doc), "cameras cam0, cam1, ... without holes", ", ".join(names))
+        raise SourceLayoutError(path, line_of(doc), "cameras cam0, cam1, ... without holes", ", ".join(names))
     cams = [doc[n] for n in names]
     has_imu = all(isinstance(c, dict) and "T_cam_imu" in c for c in cams)
     frame = ("imu" if has_imu else "cam0") if rig_frame == "auto" else rig_frame
     if frame == "imu" and not has_imu:
-        raise SourceLayoutError(path, _line(doc), "T_cam_imu for every camera (rig frame imu)", "missing")
+        raise SourceLayoutError(path, line_of(doc), "T_cam_imu for every camera (rig frame imu)", "missing")
     notes: list[str] = []
     # camN_from_cam0 along the chain: camN_from_cam0 = camN_from_camN-1 * camN-1_from_cam0
     missing = [(n, c) for n, c in zip(names[1:], cams[1:], strict=True) if "T_cn_cnm1" not in c]
     if missing and frame == "cam0":
-        raise SourceLayoutError(path, _line(missing[0][1]), f"{missing[0][0]}.T_cn_cnm1 (camN_from_camN-1)",
+        raise SourceLayoutError(path, line_of(missing[0][1]), f"{missing[0][0]}.T_cn_cnm1 (camN_from_camN-1)",
                                 "missing")
     q_c0, t_c0 = [np.array([1.0, 0, 0, 0])], [np.zeros(3)]
     for cam in cams[1:] if not missing else []:
@@ -307,7 +307,7 @@ def _read_kalibr(path: Path, doc: Any, rig_frame: str) -> Rig:
         else:
             q_rc, t_rc = invert(q_c0[k], t_c0[k])
         model, width, height, params = _kalibr_intrinsics(path, name, cam, notes)
-        shift = float(_get(path, cam, "timeshift_cam_imu", (int, float), "seconds", 0.0))
+        shift = float(get_field(path, cam, "timeshift_cam_imu", (int, float), "seconds", 0.0))
         out.append(RigCamera(name, q_rc[0], t_rc[0], model, width, height, params, 1000.0 * shift))
     if frame == "imu" and len(q_c0) == len(names):
         _check_chain(out, q_c0, t_c0, notes)
@@ -329,30 +329,30 @@ def _check_chain(cams: list[RigCamera], q_c0: list[np.ndarray], t_c0: list[np.nd
 
 def _read_colmap(path: Path, doc: Any) -> Rig:
     if len(doc) != 1:
-        raise SourceLayoutError(path, _line(doc), "exactly one rig in rig_config.json", f"{len(doc)} rigs")
-    cams = _get(path, doc[0], "cameras", list, "a list of cameras")
+        raise SourceLayoutError(path, line_of(doc), "exactly one rig in rig_config.json", f"{len(doc)} rigs")
+    cams = get_field(path, doc[0], "cameras", list, "a list of cameras")
     out, lines = [], []
     for cam in cams:
-        prefix = _get(path, cam, "image_prefix", str, "the image path prefix of this camera")
+        prefix = get_field(path, cam, "image_prefix", str, "the image path prefix of this camera")
         cid = prefix.strip("/").split("/")[-1]
         if cam.get("ref_sensor") is True:
             q_rc, t_rc = np.array([1.0, 0, 0, 0]), np.zeros(3)
         else:
-            line = _line(cam, "cam_from_rig_rotation")
-            q = _unit_quat(path, line, _numbers(path, cam, "cam_from_rig_rotation", 4, "[w, x, y, z]"))
-            t = _numbers(path, cam, "cam_from_rig_translation", 3, "[x, y, z]")
+            line = line_of(cam, "cam_from_rig_rotation")
+            q = _unit_quat(path, line, get_numbers(path, cam, "cam_from_rig_rotation", 4, "4 numbers (w, x, y, z)"))
+            t = get_numbers(path, cam, "cam_from_rig_translation", 3, "3 numbers (x, y, z)")
             q_cam_from_rig, t_cam_from_rig = q, t
             qi, ti = invert(q_cam_from_rig, t_cam_from_rig)
             q_rc, t_rc = qi[0], ti[0]
         model, params = cam.get("camera_model_name"), cam.get("camera_params")
         if model is not None and model not in COLMAP_PARAMS:
-            raise SourceLayoutError(path, _line(cam, "camera_model_name"), "a COLMAP camera model", repr(model))
+            raise SourceLayoutError(path, line_of(cam, "camera_model_name"), "a COLMAP camera model", repr(model))
         if model is not None:
-            params = tuple(float(x) for x in _numbers(path, cam, "camera_params", COLMAP_PARAMS[model], model))
+            params = tuple(float(x) for x in get_numbers(path, cam, "camera_params", COLMAP_PARAMS[model], model))
         out.append(RigCamera(cid, q_rc, t_rc, model, None, None, params if model else None))
-        lines.append(_line(cam))
+        lines.append(line_of(cam))
     if sum(1 for c in cams if isinstance(c, dict) and c.get("ref_sensor") is True) != 1:
-        raise SourceLayoutError(path, _line(doc[0]), "exactly one camera with ref_sensor: true", "none or several")
+        raise SourceLayoutError(path, line_of(doc[0]), "exactly one camera with ref_sensor: true", "none or several")
     _check_unique(path, [c.id for c in out], lines)
     ref = next(c.id for c, raw in zip(out, cams, strict=True) if raw.get("ref_sensor") is True)
     return Rig(path.stem, tuple(out), path, "colmap", ref)

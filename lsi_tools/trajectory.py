@@ -25,6 +25,7 @@ cannot (several spaces, tabs, spaces in paths).
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -135,7 +136,7 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
 
 def _slow_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra_ok: bool) -> list[np.ndarray]:
     """Line-by-line reader: the reference behaviour, with the exact line of the first bad row."""
-    conv = {"f": float, "i": int, "s": str, "r": str, "t": _seconds_to_ns}
+    conv: dict[str, Callable[[str], object]] = {"f": float, "i": int, "s": str, "r": str, "t": _seconds_to_ns}
     rows: list[list[object]] = []
     for n, raw in enumerate(data.decode("utf-8", errors="replace").splitlines(), 1):
         s = raw.strip()

@@ -178,7 +178,7 @@ class RigCapture:
                   for i in bad[:LEFT_OUT_LISTED]]
         if len(bad):
             what = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in counts.items() if v)
-            first = ", ".join(x["image"] for x in listed[:3])
+            first = ", ".join(str(x["image"]) for x in listed[:3])
             notes.append(f"warning: {len(bad)} of {len(reason)} images left out, not guessed ({what}; max gap "
                          f"{self.max_gap_ms:g} ms), e.g. {first}; all in dataset.json 'left_out'")
         return {"count": int(len(bad)), "by_reason": counts, "images": listed,
@@ -226,9 +226,9 @@ def _check_paths(imgs: ImageList) -> None:
     rel = pa.array(imgs.rel_path, pa.string())
     odd = pc.or_(pc.or_(pc.starts_with(rel, "/"), pc.starts_with(rel, "\\")),
                  pc.or_(pc.match_substring(rel, ".."), pc.match_substring(rel, ":")))
-    for i in np.flatnonzero(odd.to_numpy(zero_copy_only=False)):
-        path, line = imgs.line_of(int(i))
-        inside_root(imgs.root, str(imgs.rel_path[i]), path, line)
+    for k in np.flatnonzero(odd.to_numpy(zero_copy_only=False)).tolist():
+        path, line = imgs.line_of(k)
+        inside_root(imgs.root, str(imgs.rel_path[k]), path, line)
     if len(pc.unique(rel)) < len(rel):
         first: dict[str, int] = {}
         for i, p in enumerate(imgs.rel_path.tolist()):
