@@ -13,7 +13,8 @@ Timed, on the same tree in the same run:
 - kapture: ``import_7scenes`` (kapture 1.1.12) per scene with images skipped and its depth-map conversion
   loop disabled (its ``tqdm`` is replaced by an empty iterator; that loop decodes and re-registers every
   depth PNG, work lsi does not do), so what remains is its walk, pose reading and kapture writing.
-lsi and read are the best of 3 runs; kapture runs once (it is slow, so its noise is relative small).
+lsi and the reads run in 5 interleaved rounds (best of each); kapture runs once (it is slow, so its noise
+is relatively small).
 The centres kapture writes are checked against lsi's for one scene.
 Run: .venv/bin/python benchmarks/bench_7scenes.py
 """
@@ -29,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 WORK = Path(__file__).resolve().parent / "_work"
+ROUNDS = 5
 TREE = WORK / "7scenes_full"
 # scene: (train sequences, test sequences, frames per sequence) as released.
 LAYOUT = {
@@ -157,9 +159,15 @@ def main() -> None:
     n = generate()
     print(f"tree: {n:,} frames under {TREE} (generated or reused in {time.perf_counter() - t0:.1f} s)")
     paths = pose_paths()
-    t_open, _ = best_of(3, lambda: read_bytes_open(paths))
-    t_read, size = best_of(3, lambda: read_bytes(paths))
-    t_lsi, ds = best_of(3, run_lsi)
+    # Interleaved rounds, so that the three see the same load on a shared machine; best of each.
+    t_open = t_read = t_lsi = float("inf")
+    for _ in range(ROUNDS):
+        t, _ = best_of(1, lambda: read_bytes_open(paths))
+        t_open = min(t_open, t)
+        t, size = best_of(1, lambda: read_bytes(paths))
+        t_read = min(t_read, t)
+        t, ds = best_of(1, run_lsi)
+        t_lsi = min(t_lsi, t)
     t0 = time.perf_counter()
     run_kapture()
     t_kap = time.perf_counter() - t0

@@ -48,6 +48,7 @@ def test_nvm_intrinsics_jpg_names_and_image_sizes(tmp_path):
                                         [1602.0, 32.0, 18.0, 0.03]]
     assert {(x["camera_model"], x["width"], x["height"]) for x in f} == {("SIMPLE_RADIAL", 64, 36)}
     assert f[0]["image_path"] == "images/KingsCollege/seq1/frame00001.png"
+    assert main(["validate", str(tmp_path / "with_images")]) == 0  # per-image focals: a warning, not an error
     tiny_scene(tmp_path / "b", images=False)
     assert convert(tmp_path / "b", tmp_path / "no_images") == 0
     f = read_dataset(tmp_path / "no_images").frames.to_pylist()

@@ -61,6 +61,7 @@ def test_columns_splits_intrinsics_and_depth(tmp_path):
     assert depth == (tmp_path / "src" / "chess" / "seq-03" / "frame-000001.depth.png").resolve()
     assert (ds.root / r["depth_path"]).is_file()  # an absolute path joins onto the dataset folder
     assert ds.manifest["counts"]["frames"] == 6
+    assert main(["validate", str(tmp_path / "out")]) == 0
 
 
 def test_release_text_quirks_crlf_tabs_long_exponents(tmp_path):

@@ -249,7 +249,7 @@ class Cambridge:
             "georef": None,
             "faulty": {"count": s["faulty"], "dropped": self.drop_faulty, "max_centre_m": MAX_CENTRE,
                        "norm_tolerance": NORM_TOL},
-            "intrinsics": {"source": NVM, "model": "SIMPLE_RADIAL f cx cy k (k = -NVM radial)",
+            "intrinsics": {"source": NVM, "model": "SIMPLE_RADIAL f cx cy k (k = -NVM radial)", "per_image": True,
                            "frames_per_scene": s["intrinsics"]},
             "notes": s["notes"],
         }

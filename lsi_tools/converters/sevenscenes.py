@@ -73,15 +73,32 @@ def nearest_rotations(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     nearest orthogonal matrix) quadratically from blocks this close to orthonormal, several times faster
     than a batched SVD; any block that has not converged to 1e-12, or is a reflection, goes through the SVD.
     """
-    x = m.copy()
+    # Work on (3, 3, N) so each product is 27 multiplications over N-long rows (numpy's batched matmul
+    # pays a per-matrix overhead for 3x3 blocks).
+    a = np.ascontiguousarray(m.transpose(1, 2, 0))
+    x = a
     for _ in range(3):
-        x = 1.5 * x - 0.5 * (x @ (np.swapaxes(x, 1, 2) @ x))
-    resid = np.abs(np.swapaxes(x, 1, 2) @ x - np.eye(3)).max(axis=(1, 2))
+        x = 1.5 * x - 0.5 * _mul(x, _mul(x.transpose(1, 0, 2), x))
+    resid = np.abs(_mul(x.transpose(1, 0, 2), x) - np.eye(3)[:, :, None]).max(axis=(0, 1))
     slow = ~(resid < 1e-12) | ~(np.linalg.det(m) > 0)
-    dev = np.abs(m - x).max(axis=(1, 2))
+    dev = np.abs(a - x).max(axis=(0, 1))
+    rot = np.ascontiguousarray(x.transpose(2, 0, 1))
     if slow.any():
-        x[slow], dev[slow] = orthonormalize(m[slow])
-    return x, dev
+        rot[slow], dev[slow] = orthonormalize(m[slow])
+    return rot, dev
+
+
+def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Matrix product of (3, 3, N) stacks."""
+    return (a[:, :, None, :] * b[None, :, :, :]).sum(axis=1)
+
+
+def _present(frames: list[str], names: list[str], suffix: str) -> list[bool]:
+    """Per frame, whether ``<frame><suffix>`` is among ``names``; one set comparison when all are there."""
+    have = {n[: -len(suffix)] for n in names if n.endswith(suffix)}
+    if have.issuperset(frames):
+        return [True] * len(frames)
+    return [f in have for f in frames]
 
 
 def read_split_file(path: Path) -> list[tuple[str, int]]:
@@ -161,16 +178,17 @@ class SevenScenes:
             self._state["notes"].append(f"{scene}: {', '.join(unlisted)} in neither split file (no source_split)")
         seq_col, stems, paths, have_color, have_depth = [], [], [], [], []
         for seq in seqs:
-            names = set(os.listdir(sdir / seq))
-            frames = sorted(n[: -len(POSE_SUFFIX)] for n in names if n.endswith(POSE_SUFFIX))
-            if not frames:
+            names = os.listdir(sdir / seq)
+            poses = sorted(n for n in names if n.endswith(POSE_SUFFIX))
+            if not poses:
                 raise SourceLayoutError(sdir / seq, None, "frame-XXXXXX.pose.txt files", "none")
+            frames = [n[: -len(POSE_SUFFIX)] for n in poses]
             seq_col += [seq] * len(frames)
             stems += frames
             base = f"{sdir}/{seq}/"
-            paths += [base + f + POSE_SUFFIX for f in frames]
-            have_color += [f + ".color.png" in names for f in frames]
-            have_depth += [f + ".depth.png" in names for f in frames]
+            paths += [base + n for n in poses]
+            have_color += _present(frames, names, ".color.png")
+            have_depth += _present(frames, names, ".depth.png")
         mats = matrix_files(read_all(paths), paths, 4, 4)
         q, t = self._poses(mats, paths)
         return self._chunk(scene, sdir, seq_col, stems, q, t, splits, have_color, have_depth)
