@@ -242,3 +242,39 @@ def test_epoch_timestamps_keep_full_precision(tmp_path):
     ds, f = frames_by_id(tmp_path / "out")
     assert f["trolley/a"][1].tolist() == [0.5, 0.0, 0.0]
     assert column_array(ds.frames, "timestamp_us").tolist() == [1_700_000_000_002_500]
+
+
+def test_symlinked_folder_leaving_the_list_folder_is_refused(tmp_path, capsys):
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    (outside / "a.jpg").write_bytes(b"x")
+    paths = two_sample_capture(tmp_path / "src", [camera("cam0")], [(0.5, "cam0", "cam0/a.jpg")])
+    (tmp_path / "src" / "cam0").symlink_to(outside, target_is_directory=True)
+    _expect_error(capsys, convert(paths, tmp_path / "out"), f"{paths['images']}:2", "inside the source root")
+
+
+def test_euroc_capture_with_kalibr_imu_rig(tmp_path):
+    # Body (IMU) trajectory: identity at the origin at T, Rz(90) at (2, 0, 0) at T + 100 ms (w first).
+    # cam0_from_imu = [I | (0, 0, -0.05)]: cam0's centre is (0, 0, 0.05) in the IMU frame.
+    # The image at T + 50 ms: body Rz(45) at (1, 0, 0); cam0 centre (1, 0, 0) + Rz(45)(0, 0, 0.05) = (1, 0, 0.05).
+    from rig_fakes import kalibr_cam, kalibr_camchain
+
+    t0 = 1403636579758555392
+    mav = tmp_path / "mav0"
+    (mav / "cam0").mkdir(parents=True)
+    (mav / "cam0" / "data.csv").write_text(f"#timestamp [ns],filename\n{t0 + 50_000_000},{t0 + 50_000_000}.png\n")
+    gt = mav / "state_groundtruth_estimate0" / "data.csv"
+    gt.parent.mkdir()
+    gt.write_text("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], "
+                  f"q_RS_z []\n{t0},0,0,0,1,0,0,0\n{t0 + 100_000_000},2,0,0,{S!r},0,0,{S!r}\n")
+    eye = [[1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 1.0, -0.05], [0, 0, 0, 1.0]]
+    rig = kalibr_camchain(tmp_path / "camchain-imucam.yaml", {"cam0": kalibr_cam(t_cam_imu=eye)})
+    assert main(["convert", "rig", "--rig", str(rig), "--trajectory", str(gt), "--images", str(mav),
+                 str(tmp_path / "out"), "-q"]) == 0
+    ds, f = frames_by_id(tmp_path / "out")
+    q, t, _ = f[f"camchain-imucam/cam0/data/{t0 + 50_000_000}"]
+    assert np.allclose(t, [1, 0, 0.05], atol=1e-12)
+    assert rotation_error_deg(q, [np.cos(np.pi / 8), 0, 0, np.sin(np.pi / 8)])[0] < 1e-9
+    assert column_array(ds.frames, "camera_model").tolist() == ["OPENCV"]
+    assert ds.manifest["rigs"]["camchain-imucam"]["rig_frame"] == "imu"
+    assert column_array(ds.frames, "timestamp_us").tolist() == [(t0 + 50_000_000 + 500) // 1000]

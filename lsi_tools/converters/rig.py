@@ -125,7 +125,7 @@ class RigCapture:
         files = {f"{role}:{p}": _sha256(p) for role, p in inputs}
         self._state.update(rig=rig, traj=traj, geo=geo, seq=seq, notes=notes, files=files, left=left,
                            root=imgs.root, counts={"listed": len(query), "kept": len(keep)})
-        existing = _existing(imgs.root, imgs.rel_path[keep])
+        existing = _existing(imgs, keep)
         q_wr, t_wr = res.q[keep], res.centre[keep]
         for s in range(0, len(keep), CHUNK_ROWS):
             rows = keep[s:s + CHUNK_ROWS]
@@ -247,14 +247,28 @@ def _shot_groups(t: np.ndarray, tol: float) -> np.ndarray:
     return gid
 
 
-def _existing(root: Path, rel: np.ndarray) -> np.ndarray:
-    """Which listed images exist, by listing each folder once (a stat per image is slow for a million)."""
+def _existing(imgs: ImageList, rows: np.ndarray) -> np.ndarray:
+    """Which listed images exist, by listing each folder once (a stat per image is slow for a million).
+
+    Each folder that exists is also resolved and must stay inside the list's folder (a symlinked folder
+    pointing elsewhere is refused like a '..' path); the lexical check in _check_paths covers the rest."""
+    root = imgs.root
     # "./" in front makes every path "<folder>/<name>", so a split from the right always has two parts
-    rel_a = pc.binary_join_element_wise("./", pa.array(rel, pa.string()), "")
+    rel_a = pc.binary_join_element_wise("./", pa.array(imgs.rel_path[rows], pa.string()), "")
     parts = pc.split_pattern(rel_a, "/", max_splits=1, reverse=True)
     folder, names = pc.list_element(parts, 0), pc.list_element(parts, 1)
-    listing = {d: set(os.listdir(root / d)) for d in pc.unique(folder).to_pylist() if (root / d).is_dir()}
+    uniq = pc.unique(folder)
+    first = pc.index_in(uniq, value_set=folder).to_numpy()   # first row naming each folder
+    listing = {}
+    for d, i in zip(uniq.to_pylist(), first.tolist(), strict=True):
+        if (root / d).is_dir():
+            try:
+                inside_root(root, d, imgs.files[0], None)
+            except SourceLayoutError:  # only now find the line: that reads the list again
+                path, line = imgs.line_of(int(rows[i]))
+                inside_root(root, d, path, line)
+            listing[d] = set(os.listdir(root / d))
     if not listing:
-        return np.zeros(len(rel), bool)
+        return np.zeros(len(rows), bool)
     return np.array([name in listing.get(d, ()) for d, name in zip(folder.to_pylist(), names.to_pylist(),
                                                                    strict=True)], dtype=bool)
