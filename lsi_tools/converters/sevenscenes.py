@@ -9,7 +9,8 @@ Source layout (SRC holds one folder per scene, or SRC is itself one scene folder
 
 Pose convention: ``pose.txt`` maps depth-camera points to the scene's world frame (``world_from_depth``),
 so its last column is the camera centre. The published rotation blocks are not exactly orthonormal (up to
-~1.5e-4); each is replaced by its nearest rotation (SVD) and the largest deviation is reported.
+~1.5e-4); each is replaced by its nearest rotation (polar factor) and the largest deviation is
+reported.
 
 ``--poses raw`` (default, what PoseNet-style papers evaluate against) keeps the depth-sensor pose for the
 colour image. ``--poses rgb`` moves it to the colour camera: ``world_from_rgb = world_from_depth *
