@@ -38,6 +38,8 @@ TRAJECTORY_FORMATS = ("tum", "euroc", "kapture", "lamar")
 NS_PER_UNIT = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
 QUAT_NORM_TOL = 1e-3  # |norm - 1| above this is not a rounded unit quaternion but a wrong value
 _COMMENT = re.compile(rb"(?m)^[ \t]*#[^\n]*")
+_RUN_WS = re.compile(rb"[ \t]+")
+_EDGE_WS = re.compile(rb"(?m)^ | (?=\r?$)")
 
 
 @dataclass(frozen=True)
@@ -104,9 +106,11 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
     import pyarrow.compute as pc
     import pyarrow.csv as pcsv
 
-    if sep == " " and (b"\t" in data or b"  " in data):
-        return None
     text = _strip_comments(data)
+    if sep == " " and (b"\t" in text or b"  " in text or b" \n" in text or text.startswith(b" ")):
+        if "s" in kinds:  # a string field (a path) may hold spaces of its own: leave it to the line reader
+            return None
+        text = _EDGE_WS.sub(b"", _RUN_WS.sub(b" ", text))   # numbers only: any run of blanks is one separator
     types = {"f": pa.float64(), "i": pa.int64(), "s": pa.string(), "t": pa.string()}
     names = [f"c{i}" for i in range(len(kinds))]
     try:

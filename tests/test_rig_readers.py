@@ -248,3 +248,18 @@ def test_decimal_timestamps_are_exact_nanoseconds(tmp_path, sep):
     il = read_image_list(p)
     assert il.times_ns.tolist() == [1_700_000_000_123_456_789, 1_700_000_000_500_000_000,
                                     1_700_000_001_000_000_000, 1_700_000_001_000_000_000]
+
+
+def test_fast_and_line_by_line_readers_agree(tmp_path):
+    from lsi_tools.trajectory import _fast_table, _slow_table
+
+    rng = np.random.default_rng(1)
+    rows = [f"{100 + i * 0.005:.3f}\t{x!r}  {y!r} {z!r} 0 0 0 1 \r" for i, (x, y, z) in
+            enumerate(rng.normal(size=(50, 3)).tolist())]
+    data = ("# header\n" + "\n".join(rows) + "\n").encode()
+    fast = _fast_table(data, "tfffffff", " ")
+    assert fast is not None   # tabs, double and trailing blanks and CRLF are normalised, not refused
+    slow = _slow_table(tmp_path / "t.txt", data, "tfffffff", " ", "x", extra_ok=False)
+    for a, b in zip(fast, slow, strict=True):
+        assert a.dtype == b.dtype and a.tolist() == b.tolist()
+    assert fast[0][1] == 100_005_000_000
