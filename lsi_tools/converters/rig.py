@@ -124,7 +124,7 @@ class RigCapture:
                   *(("images", f) for f in imgs.files), *([("georef", Path(self.georef))] if self.georef else [])]
         files = {f"{role}:{p}": _sha256(p) for role, p in inputs}
         self._state.update(rig=rig, traj=traj, geo=geo, seq=seq, notes=notes, files=files, left=left,
-                           root=imgs.root, counts={"listed": len(query), "kept": len(keep)})
+                           root=imgs.root)
         existing = _existing(imgs, keep)
         q_wr, t_wr = res.q[keep], res.centre[keep]
         for s in range(0, len(keep), CHUNK_ROWS):
