@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 from lsi_tools.converters.base import Converter, FrameChunk, run_conversion
+from lsi_tools.converters.cambridge import Cambridge
 from lsi_tools.converters.navvis import NavvisIndoor
+from lsi_tools.converters.rig import RigCapture
+from lsi_tools.converters.sevenscenes import SevenScenes
 
 REGISTRY: dict[str, type] = {
     "navvis-indoor": NavvisIndoor,
+    "cambridge": Cambridge,
+    "7scenes": SevenScenes,
+    "rig": RigCapture,
 }
 
 __all__ = ["REGISTRY", "Converter", "FrameChunk", "run_conversion"]
