@@ -119,3 +119,18 @@ def test_console_script_help_runs():
     assert r.returncode == 0
     for name in ("convert", "split", "validate", "schema", "export"):
         assert name in r.stdout
+
+
+def test_error_text_with_brackets_is_printed_verbatim(tmp_path, capsys):
+    """rich reads '[word]' as markup and drops it; the CLI must print data (paths, found values) verbatim."""
+    from navvis_fakes import tiny_release
+
+    path = tmp_path / "[odd] name"
+    path.mkdir()
+    assert main(["validate", str(path)]) == 1
+    assert "[odd] name" in capsys.readouterr().err
+    src = tiny_release(tmp_path / "src")
+    geo = src / "geo-reference.xml"
+    geo.write_text(geo.read_text().replace("+proj=tmerc +ellps=WGS84 +lon_0=11.5 +lat_0=48.1", "[bad, proj]"))
+    assert main(["convert", "navvis-indoor", str(src), str(tmp_path / "out"), "-q"]) == 1
+    assert "found '[bad, proj]'" in capsys.readouterr().err

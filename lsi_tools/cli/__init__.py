@@ -12,6 +12,8 @@ import argparse
 import importlib
 from collections.abc import Sequence
 
+from rich.markup import escape
+
 from lsi_tools import __version__
 from lsi_tools.cli._console import err
 from lsi_tools.errors import LsiError, ValidationError
@@ -46,10 +48,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except ValidationError as e:
         for p in e.problems:
-            err.print(f"[red]error[/red]: {p}")
+            err.print(f"[red]error[/red]: {escape(str(p))}")
         return 1
     except LsiError as e:
-        err.print(f"[red]error[/red]: {e}")
+        err.print(f"[red]error[/red]: {escape(str(e))}")
         return 1
     except KeyboardInterrupt:
         err.print("interrupted")

@@ -7,6 +7,9 @@ import sys
 from contextlib import contextmanager
 
 from rich.console import Console
+from rich.markup import escape
+
+__all__ = ["err", "escape", "out", "progress", "say"]
 
 err = Console(stderr=True, highlight=False, soft_wrap=True)
 out = Console(highlight=False, soft_wrap=True)

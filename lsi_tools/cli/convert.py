@@ -10,7 +10,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from lsi_tools.cli._console import progress, say
+from lsi_tools.cli._console import escape, progress, say
 
 
 def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
@@ -69,10 +69,10 @@ def run(args: argparse.Namespace) -> int:
     with progress(args, f"converting {args.format}") as tick:
         ds = run_conversion(conv, args.out, images=args.image_transfer, overwrite=args.overwrite, on_chunk=tick)
     for note in ds.manifest.get("notes", []):
-        say(args, f"[yellow]{note}[/yellow]" if note.startswith("warning") else note)
+        say(args, f"[yellow]{escape(note)}[/yellow]" if note.startswith("warning") else escape(note))
     c = ds.manifest["counts"]
     imgs = ds.manifest["images"]
     img_txt = f"{imgs['count']} images ({imgs['mode']})" if imgs["count"] else "poses only"
-    say(args, f"wrote {args.out}: {c['frames']} frames, {c['locations']} locations, "
+    say(args, f"wrote {escape(str(args.out))}: {c['frames']} frames, {c['locations']} locations, "
               f"{c['sequences']} sequence(s), {c['cameras']} cameras, {img_txt}")
     return 0

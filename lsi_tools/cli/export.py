@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lsi_tools.cli._console import out
+from lsi_tools.cli._console import escape, out
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,5 +25,5 @@ def run(args: argparse.Namespace) -> int:
     written = export_dataset(read_dataset(args.out), args.format, args.dest, split=args.split,
                              overwrite=args.overwrite)
     for path in written:
-        out.print(f"wrote {path}")
+        out.print(f"wrote {escape(str(path))}")
     return 0

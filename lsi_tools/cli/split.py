@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lsi_tools.cli._console import err, out
+from lsi_tools.cli._console import err, escape, out
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     imgs = ", ".join(f"{k} {v}" for k, v in a["images"].items())
     locs = ", ".join(f"{k} {v}" for k, v in a["locations"].items())
     dmin = a["min_train_test_distance_m"]
-    out.print(f"wrote {path}")
+    out.print(f"wrote {escape(str(path))}")
     out.print(f"  images:    {imgs}")
     out.print(f"  locations: {locs}  (test share {a['test_fraction_locations']:.3f})")
     if dmin is not None:

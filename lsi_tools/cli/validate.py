@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lsi_tools.cli._console import err, out
+from lsi_tools.cli._console import err, escape, out
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,17 +32,17 @@ def run(args: argparse.Namespace) -> int:
     report = validate_dataset(args.out, split=args.split)
     style = {"error": "red", "warning": "yellow", "info": "cyan"}
     for f in report.findings:
-        err.print(f"[{style[f.level]}]{f.level}[/]: {f.message}")
+        err.print(f"[{style[f.level]}]{f.level}[/]: {escape(f.message)}")
     if args.json or args.html:
         doc = build_document(report, figures=args.html is not None or _have_matplotlib())
         write_report(doc, json_path=args.json, html_path=args.html, overwrite=args.overwrite)
     n_err = len(report.errors)
     n_warn = sum(f.level == "warning" for f in report.findings)
     verdict = "FAILED" if n_err else "ok"
-    out.print(f"{args.out}: {verdict} ({n_err} error(s), {n_warn} warning(s))")
+    out.print(f"{escape(str(args.out))}: {verdict} ({n_err} error(s), {n_warn} warning(s))")
     for path in (args.json, args.html):
         if path is not None:
-            out.print(f"wrote {path}")
+            out.print(f"wrote {escape(str(path))}")
     return 1 if n_err else 0
 
 
