@@ -13,6 +13,7 @@ a failure never leaves a half-written dataset. Nothing is replaced unless ``over
 from __future__ import annotations
 
 import datetime as _dt
+import itertools
 import json
 import os
 import shutil
@@ -56,11 +57,17 @@ class Dataset:
 
 @dataclass(frozen=True)
 class ImageTransfer:
-    """Images to bring into OUT: ``sources[i]`` (absolute) goes to ``OUT/dests[i]`` (relative)."""
+    """Images to bring into OUT: ``sources[i]`` (absolute) goes to ``OUT/dests[i]`` (relative).
 
-    sources: Sequence[Path]
+    ``extra_sources``/``extra_dests`` travel the same way (e.g. 7-Scenes depth maps) but are not counted as
+    images in the manifest.
+    """
+
+    sources: Sequence[Path | str]
     dests: Sequence[str]
     mode: str = "link"
+    extra_sources: Sequence[Path | str] = ()
+    extra_dests: Sequence[str] = ()
 
 
 def command_line() -> str:
@@ -89,7 +96,9 @@ def _transfer_images(tmp: Path, images: ImageTransfer) -> None:
     if images.mode == "none":
         return
     made: set[Path] = set()
-    for src, rel in zip(images.sources, images.dests, strict=True):
+    pairs = itertools.chain(zip(images.sources, images.dests, strict=True),
+                            zip(images.extra_sources, images.extra_dests, strict=True))
+    for src, rel in pairs:
         dest = tmp / rel
         if dest.parent not in made:
             dest.parent.mkdir(parents=True, exist_ok=True)

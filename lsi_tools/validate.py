@@ -2,9 +2,10 @@
 
 Integrity: manifest keys and schema version; frame schema, finite poses, unit and canonical quaternions,
 unique ids, lat/lon ranges; image files (inside the folder, present, header readable, size as in the
-table; only the header is read); intrinsics (COLMAP model, param count, focal > 0, principal point inside
-the image); one model and size per camera_id within a sequence. With a split, ``splitcheck`` adds the
-split's checks and ``leakage`` the leakage analysis; ``report`` turns the Report into JSON and HTML.
+table; only the header is read); depth files (inside, present, header readable); intrinsics (COLMAP
+model, param count, focal > 0, principal point inside the image); one model and size per camera_id within
+a sequence. With a split, ``splitcheck`` adds the split's checks and ``leakage`` the leakage analysis;
+``report`` turns the Report into JSON and HTML.
 
 Findings are 'error' (the data is wrong: exit 1), 'warning' (worth a look) or 'info' (a fact, e.g.
 "poses only"). Messages name the row and the image_id so a user can find the culprit.
@@ -213,6 +214,30 @@ def check_images(frames: pa.Table, manifest: dict[str, Any], root: Path) -> list
     return out
 
 
+def check_depth(frames: pa.Table, root: Path) -> list[Finding]:
+    """Depth maps named in depth_path must stay inside the folder, exist and have a readable header."""
+    vals = frames.column("depth_path").to_numpy(zero_copy_only=False)
+    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
+    bad: dict[str, list[tuple[int, str]]] = {"outside": [], "missing": [], "unreadable": []}
+    for r, p in enumerate(vals):  # one stat and one small read per depth map
+        if p is None:
+            continue
+        if _escapes(p):
+            bad["outside"].append((r, p))
+        elif not (root / p).is_file():
+            bad["missing"].append((r, p))
+        else:
+            try:
+                image_size(root / p)
+            except SourceLayoutError as e:
+                bad["unreadable"].append((r, f"{p}: {e.found or e.expected}"))
+    what = {"outside": ("depth-path-outside", "depth_path outside the dataset folder"),
+            "missing": ("missing-depth", "depth file missing"),
+            "unreadable": ("unreadable-depth", "depth header unreadable")}
+    return [_rows_finding("error", code, text, np.array([r for r, _ in bad[k]]), ids, [d for _, d in bad[k]])
+            for k, (code, text) in what.items() if bad[k]]
+
+
 def _padded_params(frames: pa.Table) -> tuple[np.ndarray, np.ndarray]:
     """The params lists as an (N, longest) float64 matrix padded with NaN, and each row's length."""
     params = frames.column("params").combine_chunks()
@@ -266,15 +291,18 @@ def check_intrinsics(frames: pa.Table) -> list[Finding]:
     return out
 
 
-def check_cameras(frames: pa.Table) -> list[Finding]:
+def check_cameras(frames: pa.Table, per_image_intrinsics: bool = False) -> list[Finding]:
     """One camera_id within one sequence (one rig) is one physical camera: one model and image size.
 
-    Differing params are only a warning: some sources (Cambridge's NVM) give a focal length per image.
+    Differing params are only a warning, and no finding at all when the manifest declares intrinsics per
+    image (``intrinsics.per_image``: Cambridge's NVM gives every image its own focal length).
     """
     keys = ["sequence", "camera_id"]
     out = []
-    for cols, level, what in ((["camera_model", "width", "height"], "error", "model or image size"),
-                              (["params"], "warning", "intrinsics params")):
+    checks = [(["camera_model", "width", "height"], "error", "model or image size")]
+    if not per_image_intrinsics:
+        checks.append((["params"], "warning", "intrinsics params"))
+    for cols, level, what in checks:
         t = frames.select(keys + cols)
         if "params" in cols:  # lists cannot be grouped on: group on their text form
             t = t.set_column(2, "params", pa.array([str(v) for v in t.column("params").to_pylist()]))
@@ -298,8 +326,10 @@ def validate_dataset(root: str | Path, split: str | None = None) -> Report:
     if any(f.code in ("missing-column", "column-type") for f in report.findings):
         return report  # nothing below can trust the columns
     report.findings += check_images(ds.frames, ds.manifest, ds.root)
+    report.findings += check_depth(ds.frames, ds.root)
     report.findings += check_intrinsics(ds.frames)
-    report.findings += check_cameras(ds.frames)
+    per_image = bool((ds.manifest.get("intrinsics") or {}).get("per_image", False))
+    report.findings += check_cameras(ds.frames, per_image_intrinsics=per_image)
     from lsi_tools.splitcheck import map_plot, overview_section, split_and_leakage
 
     report.sections.append(overview_section(ds.frames, ds.manifest))

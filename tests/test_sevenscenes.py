@@ -57,11 +57,15 @@ def test_columns_splits_intrinsics_and_depth(tmp_path):
     assert r["params"] == [525.0, 525.0, 320.0, 240.0]
     assert r["image_path"] == "images/chess/seq-03/frame-000001.color.png"
     assert (ds.root / r["image_path"]).is_symlink()
-    depth = Path(r["depth_path"])
-    assert depth == (tmp_path / "src" / "chess" / "seq-03" / "frame-000001.depth.png").resolve()
-    assert (ds.root / r["depth_path"]).is_file()  # an absolute path joins onto the dataset folder
+    # depth maps travel with the images (same link/copy mode), relative to the dataset folder
+    assert r["depth_path"] == "images/chess/seq-03/frame-000001.depth.png"
+    src_depth = (tmp_path / "src" / "chess" / "seq-03" / "frame-000001.depth.png").resolve()
+    assert (ds.root / r["depth_path"]).is_symlink()
+    assert (ds.root / r["depth_path"]).resolve() == src_depth
     assert ds.manifest["counts"]["frames"] == 6
     assert main(["validate", str(tmp_path / "out")]) == 0
+    assert convert(tmp_path / "src", tmp_path / "bare", "--images", "none") == 0
+    assert read_dataset(tmp_path / "bare").frames.column("depth_path").null_count == 6
 
 
 def test_release_text_quirks_crlf_tabs_long_exponents(tmp_path):

@@ -197,6 +197,21 @@ def test_camera_params_vary_is_a_warning(tmp_path):
     root = write_raw(tmp_path, f)
     assert codes(root)["camera-params-vary"] == "warning"
     assert main(["validate", str(root)]) == 0
+    # a source that declares per-image intrinsics (Cambridge's NVM focals) is not warned about it
+    root = write_raw(tmp_path / "per-image", f, manifest={"intrinsics": {"per_image": True}})
+    assert "camera-params-vary" not in codes(root)
+
+
+def test_depth_files_checked(tmp_path):
+    n = 3
+    f = set_col(grid_frames(n, 1), "depth_path", ["depth/a.png", "depth/missing.png", "../outside.png"])
+    root = write_raw(tmp_path, f)
+    (root / "depth").mkdir()
+    (root / "depth" / "a.png").write_bytes(png(64, 48))
+    c = codes(root)
+    assert c["missing-depth"] == "error" and c["depth-path-outside"] == "error"
+    (root / "depth" / "missing.png").write_bytes(b"text, not a png")
+    assert codes(root)["unreadable-depth"] == "error"
 
 
 # --------------------------------------------------------------------------- splits

@@ -24,10 +24,12 @@ from lsi_tools.schema import build_frames
 @dataclass(frozen=True)
 class FrameChunk:
     """Columns for n rows. ``image_sources`` are absolute source paths aligned with the rows (None where a
-    row has no image); ``columns['image_path']`` holds where each image goes inside OUT."""
+    row has no image); ``columns['image_path']`` holds where each image goes inside OUT. ``depth_sources``
+    and ``columns['depth_path']`` work the same way for depth maps."""
 
     columns: dict[str, Any]
-    image_sources: Sequence[Path | None] | None = None
+    image_sources: Sequence[Path | str | None] | None = None
+    depth_sources: Sequence[Path | str | None] | None = None  # -> columns['depth_path'], transferred alike
 
 
 class Converter(Protocol):
@@ -63,22 +65,27 @@ def inside_root(root: Path, rel: str, path: Path | str, line: int | str | None) 
 def run_conversion(conv: Converter, out: str | Path, *, images: str = "link", overwrite: bool = False,
                    command: str | None = None, on_chunk: Callable[[int], None] | None = None) -> Dataset:
     """Collect a converter's chunks, then validate and write OUT in one atomic step."""
-    tables, sources = [], []
+    tables: list[pa.Table] = []
+    sources: list[Path | str | None] = []
+    depth: list[Path | str | None] = []
     for chunk in conv.frames():
         t = build_frames(chunk.columns)
         tables.append(t)
-        srcs = chunk.image_sources if chunk.image_sources is not None else [None] * t.num_rows
-        sources.extend(srcs)
+        sources.extend(chunk.image_sources if chunk.image_sources is not None else [None] * t.num_rows)
+        depth.extend(chunk.depth_sources if chunk.depth_sources is not None else [None] * t.num_rows)
         if on_chunk is not None:
             on_chunk(t.num_rows)
     frames = pa.concat_tables(tables) if tables else build_frames({}, 0)
     manifest = conv.manifest()
     have = [i for i, s in enumerate(sources) if s is not None]
-    if images == "none" or not have:
-        frames = frames.set_column(frames.schema.get_field_index("image_path"), "image_path",
-                                   pa.nulls(frames.num_rows, pa.string()))
+    have_depth = [i for i, s in enumerate(depth) if s is not None]
+    if images == "none" or not (have or have_depth):
+        for col in ("image_path", "depth_path"):
+            frames = frames.set_column(frames.schema.get_field_index(col), col, pa.nulls(frames.num_rows, pa.string()))
         transfer = None
     else:
         dests = frames.column("image_path").to_pylist()
-        transfer = ImageTransfer([sources[i] for i in have], [dests[i] for i in have], images)
+        ddests = frames.column("depth_path").to_pylist()
+        transfer = ImageTransfer([sources[i] for i in have], [dests[i] for i in have], images,  # type: ignore[misc]
+                                 [depth[i] for i in have_depth], [ddests[i] for i in have_depth])  # type: ignore[misc]
     return write_dataset(out, frames, manifest, overwrite=overwrite, images=transfer, command=command)

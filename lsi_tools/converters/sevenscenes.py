@@ -221,9 +221,8 @@ class SevenScenes:
         # io only hands each source to os/shutil functions that take either.
         base = f"{sdir}/"
         sources: list[Any] = [base + r + ".color.png" if c else None for r, c in zip(rel, have_color, strict=True)]
-        # Depth stays in the source tree (only images are transferred into OUT): an absolute path, which
-        # joins correctly onto the dataset folder.
-        depth_root = str(sdir.resolve())
+        depth_sources: list[Any] = [base + r + ".depth.png" if d else None
+                                    for r, d in zip(rel, have_depth, strict=True)]
         cols: dict[str, Any] = {
             "image_id": ids, "dataset": ["7scenes"] * n, "scene": [scene] * n, "sequence": seq_col,
             "location_id": ids, "camera_id": ["kinect"] * n, "world_from_cam_q": q, "world_from_cam_t": t,
@@ -232,13 +231,14 @@ class SevenScenes:
             "source_split": [splits.get(s) for s in seq_col],
             "image_path": [f"images/{scene}/{r}.color.png" if c else None
                            for r, c in zip(rel, have_color, strict=True)],
-            "depth_path": [f"{depth_root}/{r}.depth.png" if d else None for r, d in zip(rel, have_depth, strict=True)],
+            "depth_path": [f"images/{scene}/{r}.depth.png" if d else None
+                           for r, d in zip(rel, have_depth, strict=True)],
         }
         missing = n - sum(have_color)
         if missing:
             self._state["notes"].append(f"{scene}: {missing} of {n} colour images missing (poses kept)")
         self._state["scenes"].append(scene)
-        return FrameChunk(cols, sources)
+        return FrameChunk(cols, sources, depth_sources)
 
     def manifest(self) -> dict[str, Any]:
         s = self._state
