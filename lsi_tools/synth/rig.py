@@ -18,7 +18,7 @@ from lsi_tools.geometry import matrix_to_quat
 
 CAMERAS = ("cam0", "cam1", "cam2", "cam3", "cam4", "cam5")
 YAW_DEG = (0.0, 72.4, 143.7, 216.2, 287.5)     # mounting yaw of the horizontal cameras
-HEIGHT_M = (1.85, 1.852, 1.849, 1.851, 1.848, 1.95)
+HEIGHT_M = (1.85, 1.852, 1.849, 1.851, 1.848, 1.90)   # the release: 1.81-1.92 m
 RADIUS_M = 0.09                                 # horizontal cameras sit on a ring around the mast
 UP_TILT_DEG = 4.0
 # Image clock minus trajectory clock, per camera (ms): the trajectory is looked up at t_image + offset.

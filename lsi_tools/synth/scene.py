@@ -14,6 +14,7 @@ Every triangle carries a material, a base colour and a texture frame (origin, u 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -232,7 +233,7 @@ def build_scene(seed: int) -> Scene:
     _room_items(parts, n_tex)
     _stairwell(parts, 0)
     counts = [len(m.faces) for m in parts.meshes]
-    mesh = trimesh.util.concatenate(parts.meshes)
+    mesh: Any = trimesh.util.concatenate(parts.meshes)
     rep = np.repeat(np.arange(len(counts)), counts)
     mat = np.array([a[0] for a in parts.attrs], dtype=np.int8)[rep]
     rgb = np.array([a[1] for a in parts.attrs], dtype=np.float32)[rep]
