@@ -200,8 +200,8 @@ def spatial_split(frames: pa.Table, test_fraction: float, min_gap: float, seed: 
     group = _groups(loc.centre)
     n_groups = group.max() + 1
     g_count = np.bincount(group, minlength=n_groups)
-    g_centre = np.stack([np.bincount(group, weights=loc.centre[:, k], minlength=n_groups) for k in range(3)], 1)
-    g_centre /= g_count[:, None]
+    g_sum = np.stack([np.bincount(group, weights=loc.centre[:, k], minlength=n_groups) for k in range(3)], 1)
+    g_centre = g_sum / g_count[:, None]
     cell_xy = np.floor(g_centre[:, :2] / size).astype(np.int64)
     cell_z = np.floor(g_centre[:, 2] / FLOOR_DZ).astype(np.int64)  # floors get cells of their own
     # One integer key per (x, y, floor) cell: np.unique on rows (axis=0) is ~10x slower than on integers.

@@ -152,9 +152,9 @@ class NavvisIndoor:
         img_dir = src / "images" / scan
         sources: list[Path | None] | None = None
         if img_dir.is_dir():
-            sources = [img_dir / f"{i}.jpg" for i in poses.ids]
-            exists = [p.is_file() for p in sources]
-            sources = [p if e else None for p, e in zip(sources, exists, strict=True)]
+            candidates = [img_dir / f"{i}.jpg" for i in poses.ids]
+            exists = [p.is_file() for p in candidates]
+            sources = [p if e else None for p, e in zip(candidates, exists, strict=True)]
             sizes = [image_size(p) if p is not None else (None, None) for p in sources]
             cols["image_path"] = [f"images/{scan}/{i}.jpg" if e else None
                                   for i, e in zip(poses.ids, exists, strict=True)]

@@ -138,7 +138,7 @@ def read_poses(path: Path, data: bytes | None = None) -> ScanPoses:
         _locate_pose_error(path, root)
     texts = [e.text for e in elems]
     try:
-        values = np.array([list(map(float, texts[k::11])) for k in NUMERIC], dtype=np.float64).T
+        values = np.array([[float(v) for v in texts[k::11]] for k in NUMERIC], dtype=np.float64).T  # type: ignore[arg-type]
     except (TypeError, ValueError):
         _locate_pose_error(path, root)
         raise  # unreachable: the walk raises
