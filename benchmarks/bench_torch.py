@@ -1,0 +1,213 @@
+"""PyTorch side: (1) PoseDataset decoding vs a PIL baseline, (2) the regressor on the synthetic capture.
+
+(1) Throughput of 4592x3448 JPEGs (the TUM-LSI camera size) to normalised 224x224 centre crops, in
+    images per second on ONE core (OpenCV and torch limited to one thread): PoseDataset (reduced JPEG
+    decoding + antialiased resize + crop) vs the obvious baseline, Pillow's full decode, resize of the
+    shorter side to 256, crop and normalise. Both produce the same tensor shape; best of 3 passes each.
+(2) `lsi synth` capture (80 locations, 480 images of 320x240) -> NavVis conversion -> spatial split
+    (--min-gap 2) -> train the LSTM regressor (features + fit, timed: target < 5 min on 2 cores) and the
+    linear ablation -> evaluate beside retrieval, pose oracle and mean pose on the test images.
+
+Run: .venv/bin/python benchmarks/bench_torch.py [--skip-train] [--images N]
+Work files go to benchmarks/_work/ (git-ignored).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+WORK = Path(__file__).resolve().parent / "_work" / "torch"
+BIG = (4592, 3448)
+
+
+# JPEG decoding time grows with the entropy-coded size, which reduced decoding cannot skip, so the
+# content matters. 'typical': structure at three scales and faint noise, ~2.8 MB at quality 92, about what a
+# 16-megapixel indoor photo weighs; 'noisy': heavy per-pixel noise, ~7.3 MB, a worst case.
+CONTENT = {"typical": ((90, 30, 6), 1.0), "noisy": ((90, 30, 0), 12.0)}
+
+
+def photo_like(w: int, h: int, seed: int, content: str) -> np.ndarray:
+    """Random structure at 256, 32 and 4 pixel scales plus per-pixel noise (amplitudes from CONTENT)."""
+    amps, noise = CONTENT[content]
+    rng = np.random.default_rng(seed)
+    acc = np.zeros((h, w, 3), np.float32)
+    for cell, amp in zip((256, 32, 4), amps, strict=True):
+        if amp:
+            small = rng.normal(0, 1, (h // cell + 1, w // cell + 1, 3)).astype(np.float32)
+            acc += amp * cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+    acc += rng.normal(0, noise, (h, w, 1)).astype(np.float32)
+    return np.clip(acc + 128, 0, 255).astype(np.uint8)
+
+
+def big_dataset(n: int, content: str) -> Path:
+    """A dataset folder of ``n`` 4592x3448 JPEGs, all 'train' in a split named 'bench' (made once)."""
+    from lsi_tools.io import ImageTransfer, write_dataset, write_split
+    from lsi_tools.schema import build_frames
+
+    root = WORK / f"big-{content}-{n}"
+    if (root / "splits" / "bench.parquet").is_file():
+        return root
+    src = WORK / f"big-src-{content}"
+    src.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i in range(n):
+        p = src / f"{i:03d}.jpg"
+        if not p.is_file():
+            cv2.imwrite(str(p), photo_like(*BIG, seed=i, content=content), [cv2.IMWRITE_JPEG_QUALITY, 92])
+        paths.append(p)
+    ids = [f"s/{i:03d}" for i in range(n)]
+    frames = build_frames({
+        "image_id": ids, "image_path": [f"images/{i:03d}.jpg" for i in range(n)], "dataset": ["bench"] * n,
+        "scene": ["bench"] * n, "sequence": ["s"] * n, "location_id": ids, "camera_id": ["cam0"] * n,
+        "world_from_cam_q": np.tile([1.0, 0, 0, 0], (n, 1)), "world_from_cam_t": np.arange(3 * n).reshape(n, 3),
+        "width": [BIG[0]] * n, "height": [BIG[1]] * n, "is_ceiling": np.zeros(n, bool)})
+    manifest = {"name": "bench", "source": {"format": "bench"}, "licence": "CC0", "world_frame": {"name": "w"}}
+    write_dataset(root, frames, manifest, overwrite=True,
+                  images=ImageTransfer(paths, [f"images/{i:03d}.jpg" for i in range(n)], "link"))
+    write_split(root, "bench", ids, ["train"] * n, {"params": {"mode": "bench"}}, overwrite=True)
+    return root
+
+
+def pil_baseline(paths: list[Path]) -> torch.Tensor:
+    """Full decode with Pillow, shorter side to 256 (bilinear), centre 224 crop, ImageNet normalisation."""
+    from PIL import Image
+
+    from lsi_tools.torch.decode import resized_shape
+    from lsi_tools.torch.transforms import CenterCrop, Normalize
+
+    out = None
+    for p in paths:
+        with Image.open(p) as im:
+            im = im.convert("RGB")
+            h, w = resized_shape(im.height, im.width, 256)
+            arr = np.asarray(im.resize((w, h), Image.BILINEAR))
+        x = torch.from_numpy(arr.copy()).permute(2, 0, 1).float().div_(255)
+        out = Normalize()(CenterCrop(224)(x))
+    return out
+
+
+def dataset_pass(ds) -> torch.Tensor:  # type: ignore[no-untyped-def]
+    out = None
+    for i in range(len(ds)):
+        out, _ = ds[i]
+    return out
+
+
+def best_of(k: int, fn) -> float:  # type: ignore[no-untyped-def]
+    best = float("inf")
+    for _ in range(k):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_decoding(n: int, content: str) -> dict:
+    from lsi_tools.torch import PoseDataset, posenet_test
+
+    root = big_dataset(n, content)
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+    ds = PoseDataset(root, "bench", "train", posenet_test(), decode_size=256, use_cache=False)
+    paths = [root / p for p in ds.image_paths]
+    a, b = dataset_pass(ds), pil_baseline(paths)
+    assert a.shape == b.shape == (3, 224, 224)
+    t_ds = best_of(3, lambda: dataset_pass(ds))
+    t_pil = best_of(3, lambda: pil_baseline(paths))
+    mb = float(np.mean([p.stat().st_size for p in paths]) / 1e6)
+    return {"images": n, "content": content, "mean_file_mb": mb, "image_size": list(BIG),
+            "dataset_img_per_s_per_core": n / t_ds,
+            "pil_img_per_s_per_core": n / t_pil, "ratio": t_pil / t_ds,
+            "mean_abs_diff_vs_pil": float((a - b).abs().mean())}
+
+
+def synthetic_dataset(locations: int) -> Path:
+    """Synthetic capture -> NavVis conversion -> spatial split (min gap 2 m), each made once."""
+    from lsi_tools import split as sp
+    from lsi_tools.converters.base import run_conversion
+    from lsi_tools.converters.navvis import NavvisIndoor
+    from lsi_tools.io import read_dataset, write_split
+    from lsi_tools.synth.capture import synthesize
+
+    cap, root = WORK / f"synth-{locations}", WORK / f"synth-{locations}-ds"
+    if not (cap / "geo-reference.xml").is_file():
+        synthesize(cap, locations=locations, overwrite=True)
+    if not (root / "splits" / "spatial.parquet").is_file():
+        run_conversion(NavvisIndoor(src=cap), root, images="link", overwrite=True)
+        frames = read_dataset(root).frames
+        res = sp.spatial_split(frames, 0.2, 2.0, 0)
+        write_split(root, "spatial", res.image_ids, res.labels, res.info, overwrite=True, frames=frames)
+    return root
+
+
+def bench_training(locations: int, fresh: bool) -> dict:
+    import shutil
+
+    from lsi_tools.torch.evaluate import evaluate
+    from lsi_tools.torch.model import ModelConfig
+    from lsi_tools.torch.train import TrainConfig, save_model, train_regressor
+
+    root = synthetic_dataset(locations)
+    if fresh:  # time the feature extraction too, not just a cache hit
+        shutil.rmtree(root / "cache" / "features", ignore_errors=True)
+    out: dict = {"locations": locations}
+    for head in ("lstm", "linear"):
+        t0 = time.perf_counter()
+        res = train_regressor(root, "spatial", TrainConfig(model=ModelConfig(head=head)))
+        wall = time.perf_counter() - t0
+        path = save_model(root / "models" / f"bench-{head}.pt", res, overwrite=True)
+        m = evaluate(root, "spatial", path)
+        out[head] = {"train_wall_s": wall, "seconds": res.meta["seconds"], "best_epoch": res.meta["best_epoch"],
+                     "n_fit": res.meta["n_fit"], "n_val": res.meta["n_val"],
+                     "methods": {k: {"n": v["n"], "median_position_m": v["median_position_m"],
+                                     "median_rotation_deg": v["median_rotation_deg"],
+                                     "within": [w["share"] for w in v["within"]]}
+                                 for k, v in m["methods"].items()}}
+    lstm = out["lstm"]["methods"]
+    out["lstm_over_mean_pose"] = lstm["regressor (lstm)"]["median_position_m"] / lstm["mean pose"]["median_position_m"]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--images", type=int, default=8, help="4592x3448 JPEGs in the decoding benchmark")
+    ap.add_argument("--locations", type=int, default=80, help="synthetic capture size")
+    ap.add_argument("--skip-train", action="store_true")
+    ap.add_argument("--skip-decode", action="store_true")
+    ap.add_argument("--cached-features", action="store_true", help="reuse cached features (time the fit only)")
+    args = ap.parse_args()
+    res: dict = {}
+    if not args.skip_decode:
+        res["decoding"] = []
+        for content in CONTENT:
+            d = bench_decoding(args.images, content)
+            res["decoding"].append(d)
+            print(f"decoding {d['images']} x {BIG[0]}x{BIG[1]} JPEG ({content}, {d['mean_file_mb']:.1f} MB) -> 224 "
+                  f"crop, one core: {d['ratio']:.1f}x; PoseDataset {d['dataset_img_per_s_per_core']:.2f} img/s, "
+                  f"PIL full decode {d['pil_img_per_s_per_core']:.2f} img/s (mean |diff| "
+                  f"{d['mean_abs_diff_vs_pil']:.3f} in normalised units)")
+    if not args.skip_train:
+        torch.set_num_threads(2)
+        cv2.setNumThreads(2)
+        res["training"] = t = bench_training(args.locations, fresh=not args.cached_features)
+        for head in ("lstm", "linear"):
+            h = t[head]
+            print(f"{head}: train {h['train_wall_s']:.1f} s (features {h['seconds']['features']:.1f} s, fit "
+                  f"{h['seconds']['training']:.1f} s), best epoch {h['best_epoch']}, fit/val {h['n_fit']}/{h['n_val']}")
+            for k, v in h["methods"].items():
+                print(f"  {k:<18} n={v['n']:<4} median {v['median_position_m']:.3f} m / "
+                      f"{v['median_rotation_deg']:.2f} deg  within {v['within']}")
+        print(f"LSTM median position / mean-pose median position = {t['lstm_over_mean_pose']:.3f}")
+    WORK.mkdir(parents=True, exist_ok=True)
+    (WORK / "results.json").write_text(json.dumps(res, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
