@@ -7,9 +7,16 @@ neither go to ``dataset_unassigned.txt``. Numbers are written with ``repr`` (the
 back as the same float), so a converted Cambridge scene exported again reproduces its numbers; only the
 quaternion may differ: it was normalised on import (faulty lines) and its sign made canonical (w >= 0).
 
-``tum``: per scene and sequence, ``DEST/<scene>/<sequence>.txt`` (``.<split>.txt`` with ``split``) in the
-TUM RGB-D trajectory format ``timestamp tx ty tz qx qy qz qw`` of world_from_cam (w LAST). Rows without a
-timestamp get their index within the file as the time, which a comment line says.
+``tum``: one trajectory per scene, sequence and camera, ``DEST/<scene>/<sequence>[.<camera>][.<split>].txt``
+(the camera part only when the sequence has several cameras: a trajectory tool reading all six cameras of a
+rig from one file would see one sensor jumping between them), in the TUM RGB-D format ``timestamp tx ty tz
+qx qy qz qw`` of world_from_cam (w LAST), sorted by time. Beside each, ``<same name>.ids.txt`` lists the
+image_id of every line in the same order. Rows without a timestamp get their index within the file as the
+time, which a comment line says.
+
+Image names in posenet files: the image's path under ``images/<scene>/`` when the dataset has images, else
+the path the source uses (Cambridge ``.png``, 7-Scenes ``.color.png``, NavVis ``<scan>/<id>.jpg``), else the
+image_id unchanged (no extension is invented).
 
 The whole DEST is written to a temporary sibling and renamed into place; nothing is replaced unless
 ``overwrite``.
@@ -31,7 +38,7 @@ from lsi_tools.schema import column_array, pose_arrays
 FORMATS = ("posenet", "tum")
 POSENET_HEADER = "Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z W P Q R]\n\n"
 # What a frame's image file is called in its source when the dataset carries no image_path.
-IMAGE_SUFFIX = {"cambridge": ".png", "7scenes": ".color.png"}
+IMAGE_SUFFIX = {"cambridge": ".png", "7scenes": ".color.png", "navvis-indoor": ".jpg"}
 
 
 def _safe_name(name: str, what: str) -> str:
@@ -57,11 +64,11 @@ def _source_names(ds: Dataset) -> list[str]:
     paths, dataset = column_array(f, "image_path"), column_array(f, "dataset")
     out = []
     for s, i, p, d in zip(scene, ids, paths, dataset, strict=True):
-        if p is not None and p.startswith(f"images/{s}/"):
-            out.append(p[len(f"images/{s}/"):])
+        if p is not None:
+            out.append(p[len(f"images/{s}/"):] if p.startswith(f"images/{s}/") else p)
         else:
             stem = i[len(s) + 1:] if i.startswith(f"{s}/") else i
-            out.append(stem + IMAGE_SUFFIX.get(d, ".png"))
+            out.append(stem + IMAGE_SUFFIX.get(d, ""))
     return out
 
 
@@ -85,27 +92,34 @@ def _posenet(ds: Dataset, tmp: Path, split: str | None) -> list[Path]:
 def _tum(ds: Dataset, tmp: Path, split: str | None) -> list[Path]:
     q, t = pose_arrays(ds.frames)
     f = ds.frames
-    scene, seq = column_array(f, "scene"), column_array(f, "sequence")
+    scene, seq, cam = column_array(f, "scene"), column_array(f, "sequence"), column_array(f, "camera_id")
+    ids = column_array(f, "image_id")
     stamps = f.column("timestamp_us").to_numpy(zero_copy_only=False)
     groups = _groups(ds, split) if split is not None else np.full(f.num_rows, None, dtype=object)
+    n_cams = {k: len(set(cam[(scene == k[0]) & (seq == k[1])])) for k in dict.fromkeys(zip(scene, seq, strict=True))}
     written = []
-    keys = dict.fromkeys(zip(scene, seq, groups, strict=True))
-    for sc, sq, g in keys:
-        rows = np.flatnonzero((scene == sc) & (seq == sq) & (groups == g))
+    for sc, sq, c, g in dict.fromkeys(zip(scene, seq, cam, groups, strict=True)):
+        rows = np.flatnonzero((scene == sc) & (seq == sq) & (cam == c) & (groups == g))
         st = stamps[rows].astype(float)
         head = "# timestamp tx ty tz qx qy qz qw (world_from_cam)\n"
         if np.isnan(st).any():
             st = np.arange(len(rows), dtype=float)
             head += "# the source has no timestamps: the time is the frame's index\n"
         else:
-            st = st / 1e6
-        lines = [" ".join(repr(float(v)) for v in (s, *t[r], *q[r, 1:], q[r, 0])) for s, r in zip(st, rows,
-                                                                                                  strict=True)]
-        name = _safe_name(sq or "sequence", "sequence") + (f".{_safe_name(g, 'split')}" if g else "") + ".txt"
-        rel = Path(_safe_name(sc, "scene")) / name
+            order = np.argsort(st, kind="stable")
+            rows, st = rows[order], st[order] / 1e6
+        lines = [" ".join(repr(float(v)) for v in (s, *t[r], *q[r, 1:], q[r, 0]))
+                 for s, r in zip(st, rows, strict=True)]
+        name = _safe_name(sq or "sequence", "sequence")
+        if n_cams[(sc, sq)] > 1:
+            name += "." + _safe_name(c, "camera")
+        if g:
+            name += "." + _safe_name(g, "split")
+        rel = Path(_safe_name(sc, "scene")) / f"{name}.txt"
         (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp / rel).write_text(head + "\n".join(lines) + "\n")
-        written.append(rel)
+        (tmp / rel.with_suffix(".ids.txt")).write_text("".join(f"{ids[r]}\n" for r in rows))
+        written += [rel, rel.with_suffix(".ids.txt")]
     return written
 
 

@@ -339,5 +339,9 @@ def validate_dataset(root: str | Path, split: str | None = None) -> Report:
             report.findings.append(Finding("info", "splits-available",
                                            f"splits: {', '.join(ds.split_names())} (check one with --split NAME)"))
         return report
+    if report.errors:  # distances on NaN or non-unit poses would crash or mislead
+        report.findings.append(Finding("info", "split-skipped",
+                                       f"split {split!r} and leakage not assessed: fix the errors above first"))
+        return report
     split_and_leakage(report, ds.frames, ds.root, split)
     return report

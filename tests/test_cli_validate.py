@@ -134,3 +134,29 @@ def test_error_text_with_brackets_is_printed_verbatim(tmp_path, capsys):
     geo.write_text(geo.read_text().replace("+proj=tmerc +ellps=WGS84 +lon_0=11.5 +lat_0=48.1", "[bad, proj]"))
     assert main(["convert", "navvis-indoor", str(src), str(tmp_path / "out"), "-q"]) == 1
     assert "found '[bad, proj]'" in capsys.readouterr().err
+
+
+def _all_parsers():
+    """(argv prefix, parser) for every command and every converter of `lsi convert`."""
+    from lsi_tools.cli import build_parser
+
+    todo, found = [((), build_parser())], []
+    while todo:
+        prefix, parser = todo.pop()
+        found.append(prefix)
+        for action in parser._actions:
+            if action.__class__.__name__ == "_SubParsersAction":
+                todo += [((*prefix, name), sub) for name, sub in action.choices.items()]
+    return found
+
+
+def test_every_command_has_working_help(capsys):
+    prefixes = _all_parsers()
+    names = {" ".join(p) for p in prefixes}
+    assert {"convert navvis-indoor", "convert cambridge", "convert 7scenes", "convert rig", "split", "validate",
+            "export", "schema", "demo", "synth"} <= names
+    for prefix in prefixes:
+        with pytest.raises(SystemExit) as e:
+            main([*prefix, "--help"])
+        assert e.value.code == 0, prefix
+        assert "usage: lsi" in capsys.readouterr().out

@@ -49,7 +49,9 @@ def test_tum_export_of_7scenes_by_hand(tmp_path):
     written = sevenscenes_scene(tmp_path / "src", frames=2)
     assert main(["convert", "7scenes", str(tmp_path / "src"), str(tmp_path / "ds"), "-q"]) == 0
     files = export_dataset(read_dataset(tmp_path / "ds"), "tum", tmp_path / "tum")
-    assert sorted(p.name for p in files) == ["seq-01.txt", "seq-02.txt"]
+    assert sorted(p.name for p in files) == ["seq-01.ids.txt", "seq-01.txt", "seq-02.ids.txt", "seq-02.txt"]
+    assert (tmp_path / "tum" / "chess" / "seq-01.ids.txt").read_text().split() == [
+        "chess/seq-01/frame-000000", "chess/seq-01/frame-000001"]
     lines = [ln for ln in (tmp_path / "tum" / "chess" / "seq-01.txt").read_text().splitlines()
              if not ln.startswith("#")]
     vals = np.array([[float(v) for v in ln.split()] for ln in lines])
@@ -78,3 +80,25 @@ def test_named_split_groups_and_refuses_overwrite(tmp_path, capsys):
     assert main(["export", str(ds.root), "--format", "posenet", str(tmp_path / "pn"), "--overwrite"]) == 0
     assert not (tmp_path / "pn" / "KingsCollege" / "dataset_val.txt").exists()
     assert sorted(p.name for p in (tmp_path / "pn").parent.iterdir() if p.name.startswith(".")) == []
+
+
+def test_multi_camera_rig_exports_one_trajectory_per_camera_and_real_image_names(tmp_path):
+    from navvis_fakes import tiny_release
+
+    scan = "2020-01-01_10.00.00"
+    src = tiny_release(tmp_path / "src", scan=scan, n_loc=3)  # 3 locations x cam0, cam1 along x
+    assert main(["convert", "navvis-indoor", str(src), str(tmp_path / "ds"), "-q"]) == 0
+    ds = read_dataset(tmp_path / "ds")
+    files = export_dataset(ds, "tum", tmp_path / "tum")
+    assert sorted(p.name for p in files) == [f"{scan}.cam0.ids.txt", f"{scan}.cam0.txt",
+                                             f"{scan}.cam1.ids.txt", f"{scan}.cam1.txt"]
+    lines = [ln.split() for ln in (tmp_path / "tum" / "navvis-indoor" / f"{scan}.cam1.txt").read_text()
+             .splitlines() if not ln.startswith("#")]
+    # the fake puts cam1 of location i at x = i, z = 1.8 + 0.1, rotated 180 deg about x: (qx qy qz qw) = (1 0 0 0)
+    assert [[float(v) for v in ln] for ln in lines] == [[i, i * 1.0, 0.0, 1.8 + 0.1, 1.0, 0.0, 0.0, 0.0]
+                                                          for i in range(3)]
+    assert (tmp_path / "tum" / "navvis-indoor" / f"{scan}.cam1.ids.txt").read_text().split() == [
+        f"{scan}/{i:05d}-cam1" for i in range(3)]
+    export_dataset(ds, "posenet", tmp_path / "pn")
+    _, names, _ = posenet_rows(tmp_path / "pn" / "navvis-indoor" / "dataset_unassigned.txt")
+    assert names[:2] == [f"{scan}/00000-cam0.jpg", f"{scan}/00000-cam1.jpg"]  # as the release names them

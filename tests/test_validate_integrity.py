@@ -291,3 +291,14 @@ def test_unknown_split_name_is_one_line(tmp_path, capsys):
     assert main(["validate", str(root), "--split", "nope"]) == 1
     e = capsys.readouterr().err
     assert e.count("\n") == 1 and "no split named 'nope'" in e
+
+
+def test_split_with_broken_poses_reports_errors_not_a_crash(tmp_path, capsys):
+    root, f = split_ds(tmp_path)
+    io.write_split(root, "s", f.column("image_id").to_pylist(), ["train", "test"] * 4, {})
+    t = np.zeros((8, 3))
+    t[3, 0] = np.nan
+    pq.write_table(set_col(f, "world_from_cam_t", t.tolist()), root / io.FRAMES)
+    assert main(["validate", str(root), "--split", "s"]) == 1
+    e = capsys.readouterr().err
+    assert "NaN or infinite" in e and "not assessed" in e and "Traceback" not in e

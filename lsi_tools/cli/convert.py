@@ -18,11 +18,12 @@ def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
         if not f.init:
             continue
         meta = f.metadata
+        text = meta["help"].replace("%", "%%")  # argparse formats help strings with %
         if meta.get("positional"):
-            p.add_argument(f.name, metavar=f.name.upper(), type=Path, help=meta["help"])
+            p.add_argument(f.name, metavar=f.name.upper(), type=Path, help=text)
             continue
         flag = meta.get("flag") or "--" + f.name.replace("_", "-")
-        kw: dict[str, Any] = {"dest": f.name, "help": meta["help"]}
+        kw: dict[str, Any] = {"dest": f.name, "help": text}
         if meta.get("repeat"):
             kw.update(action="append", metavar="ID", default=None)
         elif isinstance(f.default, bool):
