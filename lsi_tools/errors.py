@@ -1,4 +1,4 @@
-"""Typed errors. The CLI turns each into one line on stderr and exit code 1."""
+"""Typed errors. The CLI turns each into one line on stderr and exit code 1 (``UsageError``: 2)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,10 @@ from pathlib import Path
 
 class LsiError(Exception):
     """Base class: a problem with the data or the request, never a bug in lsi_tools."""
+
+
+class UsageError(LsiError):
+    """The request itself is malformed (an option value out of range, a bad name): exit code 2."""
 
 
 class SourceLayoutError(LsiError):

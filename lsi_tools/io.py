@@ -29,7 +29,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from lsi_tools.errors import LsiError, OutputExistsError, SourceLayoutError, ValidationError
+from lsi_tools.errors import LsiError, OutputExistsError, SourceLayoutError, UsageError, ValidationError
 from lsi_tools.schema import (
     POSE_CONVENTION,
     SCHEMA_VERSION,
@@ -186,7 +186,7 @@ def read_dataset(root: str | Path) -> Dataset:
 # --------------------------------------------------------------------------- splits
 def split_path(root: str | Path, name: str) -> Path:
     if not name or "/" in name or "\\" in name or name.startswith("."):
-        raise LsiError(f"bad split name {name!r}: use letters, digits, '-', '_' and '.'")
+        raise UsageError(f"bad split name {name!r}: use letters, digits, '-', '_' and '.'")
     return Path(root) / SPLITS / f"{name}.parquet"
 
 

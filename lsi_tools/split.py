@@ -18,7 +18,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from lsi_tools.errors import LsiError
+from lsi_tools.errors import LsiError, UsageError
 from lsi_tools.schema import pose_arrays
 
 FLOOR_DZ = 2.0        # m: beyond this height difference two locations are on different floors
@@ -152,6 +152,8 @@ def official_split(frames: pa.Table, keep_ceiling: bool = False) -> SplitResult:
     vals = src.to_numpy(zero_copy_only=False)
     loc_label = np.full(len(loc.ids), "", dtype=object)
     have = np.array([v is not None for v in vals])
+    if not keep_ceiling:  # left out anyway: a ceiling image listed elsewhere does not make a conflict
+        have &= ~frames.column("is_ceiling").to_numpy(zero_copy_only=False).astype(bool)
     rows = np.flatnonzero(have)
     loc_label[loc.row_loc[rows]] = vals[rows]
     # A location named in two lists is a broken source split: say so instead of guessing.
@@ -181,7 +183,7 @@ def random_split(frames: pa.Table, test_fraction: float, seed: int = 0,
 
 def _check_fraction(f: float) -> None:
     if not 0.0 < f < 1.0:
-        raise LsiError(f"--test-fraction must be between 0 and 1, got {f}")
+        raise UsageError(f"--test-fraction must be between 0 and 1 (exclusive), got {f}")
 
 
 def spatial_split(frames: pa.Table, test_fraction: float, min_gap: float, seed: int = 0,
@@ -194,7 +196,7 @@ def spatial_split(frames: pa.Table, test_fraction: float, min_gap: float, seed: 
     """
     _check_fraction(test_fraction)
     if min_gap < 0:
-        raise LsiError(f"--min-gap must be >= 0, got {min_gap}")
+        raise UsageError(f"--min-gap must be >= 0, got {min_gap}")
     size = region_size if region_size is not None else max(10.0, 5.0 * min_gap)
     loc = locations(frames)
     group = _groups(loc.centre)

@@ -163,3 +163,35 @@ def test_nearest_same_floor_exact_when_other_floors_crowd(crowd):
     assert d[0] == pytest.approx(np.hypot(7.0, 0.3), abs=1e-12)
     assert d[1] == np.inf
     assert nearest_same_floor(tree, query[:1], upper=5.0)[0] == np.inf  # beyond the bound: none
+
+
+@pytest.mark.parametrize("extra", [["--test-fraction", "1.5"], ["--test-fraction", "0"], ["--min-gap", "-1"],
+                                   ["--name", "bad/name"]])
+def test_cli_bad_option_values_exit_2(tmp_path, capsys, extra):
+    ds = io.write_dataset(tmp_path / "ds", frames_at(corridor(20)), minimal_manifest())
+    args = ["split", str(ds.root), "--name", "sp", "--mode", "spatial"]
+    assert main([*args, *extra]) == 2
+    assert "error" in capsys.readouterr().err
+    assert not (ds.root / io.SPLITS).exists() or not list((ds.root / io.SPLITS).iterdir())
+
+
+def test_cli_refuses_a_split_without_train_and_writes_nothing(tmp_path, capsys):
+    # 20 locations 1 m apart: a 1000 m gap leaves nothing for training
+    ds = io.write_dataset(tmp_path / "ds", frames_at(corridor(20)), minimal_manifest())
+    assert main(["split", str(ds.root), "--name", "sp", "--mode", "spatial", "--min-gap", "1000"]) == 1
+    e = capsys.readouterr().err
+    assert "no train locations" in e and str(ds.root) in e
+    assert not io.split_path(ds.root, "sp").exists()
+
+
+def test_official_ignores_a_listed_ceiling_camera_unless_kept():
+    f = frames_at(corridor(2), cams=2)  # cam1 of each location as a ceiling camera, listed in the other split
+    skip = ("source_split", "is_ceiling", "world_from_cam_q", "world_from_cam_t")
+    cols = {n: f.column(n) for n in f.column_names if n not in skip}
+    g = build_frames({**cols, "world_from_cam_q": np.tile([1.0, 0, 0, 0], (4, 1)),
+                      "world_from_cam_t": np.repeat(corridor(2), 2, axis=0),
+                      "source_split": ["train", "test", "test", "test"], "is_ceiling": [False, True, False, True]})
+    res = sp.official_split(g)
+    assert dict(zip(res.image_ids, res.labels, strict=True)) == {"s1/00000-cam0": "train", "s1/00001-cam0": "test"}
+    with pytest.raises(LsiError, match="in two splits"):
+        sp.official_split(g, keep_ceiling=True)

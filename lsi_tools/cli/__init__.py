@@ -16,7 +16,7 @@ from rich.markup import escape
 
 from lsi_tools import __version__
 from lsi_tools.cli._console import err
-from lsi_tools.errors import LsiError, ValidationError
+from lsi_tools.errors import LsiError, UsageError, ValidationError
 
 COMMAND_MODULES: tuple[str, ...] = (
     "demo",
@@ -50,6 +50,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for p in e.problems:
             err.print(f"[red]error[/red]: {escape(str(p))}")
         return 1
+    except UsageError as e:
+        err.print(f"[red]error[/red]: {escape(str(e))}")
+        return 2
     except LsiError as e:
         err.print(f"[red]error[/red]: {escape(str(e))}")
         return 1

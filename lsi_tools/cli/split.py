@@ -27,19 +27,30 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from lsi_tools import split as sp
-    from lsi_tools.errors import OutputExistsError
+    from lsi_tools.errors import LsiError, OutputExistsError, UsageError
     from lsi_tools.io import read_dataset, split_path, write_split
 
     if split_path(args.out, args.name).exists() and not args.overwrite:
         raise OutputExistsError(split_path(args.out, args.name))
     ds = read_dataset(args.out)
-    if args.mode == "official":
-        res = sp.official_split(ds.frames, keep_ceiling=args.keep_ceiling)
-    elif args.mode == "random":
-        res = sp.random_split(ds.frames, args.test_fraction, args.seed, keep_ceiling=args.keep_ceiling)
-    else:
-        res = sp.spatial_split(ds.frames, args.test_fraction, args.min_gap, args.seed,
-                               region_size=args.region_size, keep_ceiling=args.keep_ceiling)
+    try:
+        if args.mode == "official":
+            res = sp.official_split(ds.frames, keep_ceiling=args.keep_ceiling)
+        elif args.mode == "random":
+            res = sp.random_split(ds.frames, args.test_fraction, args.seed, keep_ceiling=args.keep_ceiling)
+        else:
+            res = sp.spatial_split(ds.frames, args.test_fraction, args.min_gap, args.seed,
+                                   region_size=args.region_size, keep_ceiling=args.keep_ceiling)
+    except UsageError:
+        raise
+    except LsiError as e:  # name the dataset the split was asked of
+        raise LsiError(f"{args.out}: {e}") from None
+    got = res.info["achieved"]["locations"]
+    for need in ("train", "test"):
+        if not got.get(need):  # a split without one side is of no use to anyone: refuse to write it
+            have = ", ".join(f"{k} {v}" for k, v in got.items()) or "nothing"
+            raise LsiError(f"{args.out}: this split would have no {need} locations (it gives {have}); nothing "
+                           "written: lower --min-gap or change --test-fraction, or check the source lists")
     path = write_split(args.out, args.name, res.image_ids, res.labels, res.info, overwrite=args.overwrite,
                        frames=ds.frames)
     if args.quiet:
@@ -54,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
     if dmin is not None:
         out.print(f"  smallest train-test distance {dmin:.3f} m, median test-to-train "
                   f"{a['median_test_to_train_distance_m']:.3f} m")
+    if a.get("images_without_split"):
+        out.print(f"  images in no split: {a['images_without_split']} (their source lists name none of them)")
     if a["ceiling_images_dropped"]:
         out.print(f"  ceiling images left out: {a['ceiling_images_dropped']} (use --keep-ceiling to keep them)")
     if a.get("within_tolerance") is False:
