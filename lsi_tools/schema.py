@@ -42,7 +42,10 @@ QUAT = pa.list_(pa.float64(), 4)
 VEC3 = pa.list_(pa.float64(), 3)
 
 FRAME_COLUMNS: tuple[Column, ...] = (
-    Column("image_id", pa.string(), "", "Stable unique id, '<sequence>/<image stem>'.", False),
+    Column("image_id", pa.string(), "",
+           "Stable unique id built from the source's own names: '<scan>/<loc>-cam<k>' (NavVis), "
+           "'<scene>/<seq>/<frame>' (Cambridge, 7-Scenes), '<rig id>/<image list path without suffix>' (rig).",
+           False),
     Column("image_path", pa.string(), "", "Image path relative to the dataset folder; null if poses only."),
     Column("dataset", pa.string(), "", "Source dataset, e.g. 'navvis-indoor', 'cambridge', '7scenes'.", False),
     Column("scene", pa.string(), "", "Scene or building the image belongs to.", False),

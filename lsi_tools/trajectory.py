@@ -231,7 +231,7 @@ def _checked(path: Path, data: bytes, times: np.ndarray, q: np.ndarray, c: np.nd
     if len(back):
         i = int(back[0]) + 1
         raise SourceLayoutError(path, line(i), "timestamps strictly increasing",
-                                f"{times[i] / 1e9!r} s after {times[i - 1] / 1e9!r} s")
+                                f"{int(times[i]) / 1e9!r} s after {int(times[i - 1]) / 1e9!r} s")
     return quat_normalize(q), c
 
 

@@ -226,3 +226,13 @@ def test_real_release_takes_fast_tier_bit_exact(navvis_root):
     ids, vals = _tree_values(data)
     assert fast[0] == ids
     np.testing.assert_array_equal(fast[1], vals)
+
+
+def test_unusable_proj_string_names_file_and_element(tmp_path, capsys):
+    src = tiny_release(tmp_path / "src", n_loc=1)
+    geo = src / "geo-reference.xml"
+    geo.write_text(geo.read_text().replace("+proj=tmerc +ellps=WGS84", "+proj=nonsense +ellps=WGS84"))
+    assert convert(src, tmp_path / "out") == 1
+    e = capsys.readouterr().err
+    assert "geo-reference.xml:bundle/georeference/proj: expected a PROJ string pyproj accepts" in e
+    assert not (tmp_path / "out").exists()

@@ -206,6 +206,7 @@ def test_non_monotonic_and_non_unit_trajectory_name_the_line(tmp_path):
     with pytest.raises(SourceLayoutError, match="strictly increasing") as e:
         read_trajectory(write_tum(tmp_path / "a.txt", rows))
     assert e.value.line == 4  # header + 3rd row
+    assert e.value.found == "0.5 s after 1.0 s"  # plain numbers, no numpy reprs
     rows[2] = (2.0, (0, 0, 0), (0.5, 0.5, 0, 0))
     with pytest.raises(SourceLayoutError, match="a rotation") as e:
         read_trajectory(write_tum(tmp_path / "b.txt", rows))

@@ -157,7 +157,7 @@ GOOD = "1 0 0 0\r\n0 1 0 0\r\n0 0 1 0\r\n0 0 0 1\r\n"
     ("nan", "frame-000001.pose.txt:3: expected a finite number for column 2, found 'nan'"),
     ("word", "frame-000001.pose.txt:1: expected a number for column 4, found 'x'"),
     ("bottom", "frame-000001.pose.txt:4: expected the last row 0 0 0 1"),
-    ("reflection", "frame-000001.pose.txt: expected a rotation block"),
+    ("reflection", "frame-000001.pose.txt: expected a rotation block (orthonormal within 0.01), found a reflection"),
     ("split-missing", "TestSplit.txt:2: expected a sequence of chess, found seq-07, which has no folder"),
     ("split-line", "TrainSplit.txt:1: expected a line like 'sequence1', found 'seq1'"),
 ])

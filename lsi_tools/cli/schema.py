@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
 
     table = Table(title=f"frames.parquet (schema {SCHEMA_VERSION})")
     for col in ("column", "arrow type", "null", "unit", "meaning"):
-        table.add_column(col)
+        table.add_column(col, overflow="fold")  # fold, never cut: the text is the documentation
     for c in FRAME_COLUMNS:
         table.add_row(c.name, str(c.type), "yes" if c.nullable else "no", c.unit, c.doc)
     out.print(table)

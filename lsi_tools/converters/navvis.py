@@ -26,7 +26,7 @@ import numpy as np
 from lsi_tools.converters.base import FrameChunk, option
 from lsi_tools.converters.navvis_xml import SCAN_RE, read_georeference, read_poses, read_split_list
 from lsi_tools.errors import LsiError, SourceLayoutError
-from lsi_tools.geo import Georef
+from lsi_tools.geo import Georef, crs_to_lonlat
 from lsi_tools.geometry import Sim3, compose, elevation_deg, upright_quarter_turns
 from lsi_tools.imagesize import image_size
 from lsi_tools.rig import recover_rig
@@ -95,6 +95,11 @@ class NavvisIndoor:
                 raise SourceLayoutError(geo_path, "bundle", f"a <dataset> for scan {scan}", "none")
         crs_from_world = Sim3(1.0, np.array([np.cos(geo.angle_rad / 2), 0.0, 0.0, np.sin(geo.angle_rad / 2)]),
                               np.array([0.0, 0.0, geo.z]))
+        try:
+            crs_to_lonlat(geo.proj, np.zeros(1), np.zeros(1))  # refuse an unusable CRS before any work
+        except LsiError:
+            raise SourceLayoutError(geo_path, "bundle/georeference/proj", "a PROJ string pyproj accepts",
+                                    repr(geo.proj)) from None
         georef = Georef(geo.proj, crs_from_world, "unknown (height above the ground of the root frame)",
                         "[E, N, H] = Rz(angle) @ p_world + (0, 0, z), then inverse PROJ for lon/lat")
         splits = self._official_split(src, scans)

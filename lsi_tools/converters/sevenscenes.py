@@ -202,8 +202,10 @@ class SevenScenes:
         rot, dev = nearest_rotations(mats[:, :3, :3])
         worst = int(np.argmax(dev))
         if dev[worst] > MAX_DEVIATION:
+            det = float(np.linalg.det(mats[worst, :3, :3]))
+            found = (f"a reflection (determinant {det:.3g})" if det <= 0 else f"deviation {dev[worst]:.3g}")
             raise SourceLayoutError(paths[worst], None, f"a rotation block (orthonormal within {MAX_DEVIATION:g})",
-                                    f"deviation {dev[worst]:.3g}")
+                                    found)
         if dev[worst] >= self._state["deviation"][0]:
             self._state["deviation"] = (float(dev[worst]), str(Path(paths[worst]).relative_to(Path(self.src))))
         q = matrix_to_quat(rot)
