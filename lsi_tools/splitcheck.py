@@ -142,11 +142,29 @@ def overview_section(frames: pa.Table, manifest: dict[str, Any]) -> dict[str, An
             ["cameras", n["camera_id"]], ["scenes", n["scene"]], ["ceiling images", ceiling],
             ["frames with an image", with_img]]
     georef = manifest.get("georef")
-    return {"id": "overview", "title": f"Dataset {manifest.get('name', '')!r}".strip(),
-            "text": [f"source format: {(manifest.get('source') or {}).get('format')}; "
-                     f"geo-referenced: {'yes, ' + str(georef.get('crs')) if georef else 'no'}"],
-            "tables": [{"title": "Counts", "columns": ["what", "count"], "rows": rows}],
-            "figures": [], "data": {r[0]: r[1] for r in rows}}
+    text = [f"source format: {(manifest.get('source') or {}).get('format')}; "
+            f"geo-referenced: {'yes, ' + str(georef.get('crs')) if georef else 'no'}"]
+    if georef:
+        text.append(f"vertical datum: {georef.get('vertical_datum', 'unknown')}. {georef.get('doc', '')}".strip())
+    tables = [{"title": "Counts", "columns": ["what", "count"], "rows": rows}]
+    rigs = _rig_rows(manifest)
+    if rigs:
+        tables.append({"title": "Rigs (rig_from_cam recovered or given per sequence)",
+                       "columns": ["rig", "cameras", "largest deviation from rigidity (m)",
+                                   "largest deviation from rigidity (deg)"], "rows": rigs})
+    return {"id": "overview", "title": f"Dataset {manifest.get('name', '')!r}".strip(), "text": text,
+            "tables": tables, "figures": [], "data": {**{r[0]: r[1] for r in rows}, "rigs": rigs}}
+
+
+def _rig_rows(manifest: dict[str, Any]) -> list[list[Any]]:
+    """One row per rig of the manifest; deviations only where the converter measured them (NavVis)."""
+    out = []
+    for name, rig in (manifest.get("rigs") or {}).items():
+        if not isinstance(rig, dict):
+            continue
+        out.append([name, len(rig.get("cameras") or {}), rig.get("max_deviation_m", "given, not measured"),
+                    rig.get("max_deviation_deg", "given, not measured")])
+    return out
 
 
 def split_and_leakage(report: Report, frames: pa.Table, root: Path, name: str) -> None:

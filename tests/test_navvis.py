@@ -236,3 +236,26 @@ def test_unusable_proj_string_names_file_and_element(tmp_path, capsys):
     e = capsys.readouterr().err
     assert "geo-reference.xml:bundle/georeference/proj: expected a PROJ string pyproj accepts" in e
     assert not (tmp_path / "out").exists()
+
+
+def test_overwrite_says_old_splits_are_gone(tmp_path, capsys):
+    src = tiny_release(tmp_path / "src", n_loc=3)
+    out = tmp_path / "out"
+    assert main(["convert", "navvis-indoor", str(src), str(out)]) == 0
+    assert main(["split", str(out), "--name", "r", "--mode", "random", "--test-fraction", "0.4", "-q"]) == 0
+    capsys.readouterr()
+    assert main(["convert", "navvis-indoor", str(src), str(out), "--overwrite"]) == 0
+    assert "its split(s) r were removed" in capsys.readouterr().err
+    assert not (out / "splits").exists()
+
+
+def test_report_overview_shows_rig_rigidity_and_geo_accuracy(tmp_path):
+    from lsi_tools.validate import validate_dataset
+
+    src = tiny_release(tmp_path / "src", n_loc=3)
+    assert convert(src, tmp_path / "out") == 0
+    overview = next(s for s in validate_dataset(tmp_path / "out").sections if s["id"] == "overview")
+    (rig,) = overview["data"]["rigs"]
+    # the fake rig is exactly rigid (cam1 = cam0 turned 180 deg about x, 0.1 m higher at every location)
+    assert rig[0] == SCAN and rig[1] == 2 and rig[2] < 1e-12 and rig[3] < 1e-9
+    assert any("constant offset of about 3 m" in t for t in overview["text"])

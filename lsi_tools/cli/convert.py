@@ -67,8 +67,12 @@ def run(args: argparse.Namespace) -> int:
             v = getattr(args, f.name)
             kwargs[f.name] = tuple(v or ()) if f.metadata.get("repeat") else v
     conv = cls(**kwargs)
+    old_splits = sorted(p.stem for p in (args.out / "splits").glob("*.parquet")) if args.overwrite else []
     with progress(args, f"converting {args.format}") as tick:
         ds = run_conversion(conv, args.out, images=args.image_transfer, overwrite=args.overwrite, on_chunk=tick)
+    if old_splits:  # they described the old frame table; a replaced OUT starts without splits
+        say(args, f"[yellow]warning[/yellow]: replaced {escape(str(args.out))}; its split(s) "
+                  f"{escape(', '.join(old_splits))} were removed with it (make them again with lsi split)")
     for note in ds.manifest.get("notes", []):
         say(args, f"[yellow]{escape(note)}[/yellow]" if note.startswith("warning") else escape(note))
     c = ds.manifest["counts"]

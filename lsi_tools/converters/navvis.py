@@ -101,7 +101,9 @@ class NavvisIndoor:
             raise SourceLayoutError(geo_path, "bundle/georeference/proj", "a PROJ string pyproj accepts",
                                     repr(geo.proj)) from None
         georef = Georef(geo.proj, crs_from_world, "unknown (height above the ground of the root frame)",
-                        "[E, N, H] = Rz(angle) @ p_world + (0, 0, z), then inverse PROJ for lon/lat")
+                        "[E, N, H] = Rz(angle) @ p_world + (0, 0, z), then inverse PROJ for lon/lat. Accuracy: on "
+                        "the real release this chain agrees with independent lat/lon of the building up to a "
+                        "constant offset of about 3 m: lat/lon are good to metres, not centimetres")
         splits = self._official_split(src, scans)
         self._state.update(georef=georef, files=files, rigs={}, sequences={}, notes=[],
                            has_split=splits is not None)
