@@ -18,6 +18,8 @@ Image names in posenet files: the image's path under ``images/<scene>/`` when th
 the path the source uses (Cambridge ``.png``, 7-Scenes ``.color.png``, NavVis ``<scan>/<id>.jpg``), else the
 image_id unchanged (no extension is invented).
 
+``colmap`` and ``kapture``: see ``lsi_tools.export_sfm`` (one model per split group under ``DEST/<group>/``).
+
 The whole DEST is written to a temporary sibling and renamed into place; nothing is replaced unless
 ``overwrite``.
 """
@@ -35,7 +37,7 @@ from lsi_tools.errors import LsiError, OutputExistsError
 from lsi_tools.io import Dataset, read_split
 from lsi_tools.schema import column_array, pose_arrays
 
-FORMATS = ("posenet", "tum")
+FORMATS = ("posenet", "tum", "colmap", "kapture")
 POSENET_HEADER = "Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z W P Q R]\n\n"
 # What a frame's image file is called in its source when the dataset carries no image_path.
 IMAGE_SUFFIX = {"cambridge": ".png", "7scenes": ".color.png", "navvis-indoor": ".jpg"}
@@ -123,6 +125,28 @@ def _tum(ds: Dataset, tmp: Path, split: str | None) -> list[Path]:
     return written
 
 
+def _safe_relative(name: str) -> str:
+    """Image names become paths under DEST: never absolute, never climbing out."""
+    norm = os.path.normpath(name)
+    if os.path.isabs(name) or norm == ".." or norm.startswith(".." + os.sep):
+        raise LsiError(f"cannot export: image name {name!r} would leave the export folder")
+    return name
+
+
+def _sfm(ds: Dataset, tmp: Path, split: str | None, fmt: str) -> list[Path]:
+    from lsi_tools.export_sfm import write_colmap, write_kapture
+
+    writer = write_colmap if fmt == "colmap" else write_kapture
+    groups, names = _groups(ds, split), [_safe_relative(n) for n in _source_names(ds)]
+    none_named = all(g is None for g in groups)
+    written: list[Path] = []
+    for g in dict.fromkeys(groups):
+        rows = np.flatnonzero(groups == g)
+        label = "all" if none_named else (g or "unassigned")
+        written += [p.relative_to(tmp) for p in writer(ds, tmp / _safe_name(label, "split"), rows, names)]
+    return written
+
+
 def export_dataset(ds: Dataset, fmt: str, dest: str | Path, split: str | None = None,
                    overwrite: bool = False) -> list[Path]:
     """Write ``ds`` in format ``fmt`` under ``dest``; returns the files written (their final paths)."""
@@ -135,7 +159,12 @@ def export_dataset(ds: Dataset, fmt: str, dest: str | Path, split: str | None = 
     tmp = dest.parent / f".{dest.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
     try:
-        rels = _posenet(ds, tmp, split) if fmt == "posenet" else _tum(ds, tmp, split)
+        if fmt == "posenet":
+            rels = _posenet(ds, tmp, split)
+        elif fmt == "tum":
+            rels = _tum(ds, tmp, split)
+        else:
+            rels = _sfm(ds, tmp, split, fmt)
         if dest.exists() or dest.is_symlink():
             trash = dest.parent / f".{dest.name}.old-{uuid.uuid4().hex[:8]}"
             os.replace(dest, trash)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from cambridge_fakes import tiny_scene as cambridge_scene
 from cambridge_fakes import unit
 from sevenscenes_fakes import tiny_scene as sevenscenes_scene
@@ -102,3 +103,77 @@ def test_multi_camera_rig_exports_one_trajectory_per_camera_and_real_image_names
     export_dataset(ds, "posenet", tmp_path / "pn")
     _, names, _ = posenet_rows(tmp_path / "pn" / "navvis-indoor" / "dataset_unassigned.txt")
     assert names[:2] == [f"{scan}/00000-cam0.jpg", f"{scan}/00000-cam1.jpg"]  # as the release names them
+
+
+def _cam_from_world_by_hand(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """cam_from_world of a pose.txt world_from_cam: R^T and -R^T c, with R its nearest rotation (SVD)."""
+    u, _, vt = np.linalg.svd(m[:3, :3])
+    r = u @ vt
+    return r.T, -r.T @ m[:3, 3]
+
+
+def test_colmap_export_reads_back_in_pycolmap_with_hand_poses(tmp_path):
+    pycolmap = __import__("pytest").importorskip("pycolmap")
+    written = sevenscenes_scene(tmp_path / "src", frames=2)
+    assert main(["convert", "7scenes", str(tmp_path / "src"), str(tmp_path / "ds"), "-q"]) == 0
+    assert main(["export", str(tmp_path / "ds"), "--format", "colmap", str(tmp_path / "cm")]) == 0
+    assert sorted(p.name for p in (tmp_path / "cm").iterdir()) == ["test", "train"]  # 7-Scenes' own split
+    rec = pycolmap.Reconstruction()
+    rec.read_text(str(tmp_path / "cm" / "train"))
+    assert rec.num_images() == 2 and rec.num_cameras() == 1
+    cam = next(iter(rec.cameras.values()))
+    assert (cam.model.name, cam.width, cam.height, list(cam.params)) == ("PINHOLE", 640, 480, [525, 525, 320, 240])
+    for img in rec.images.values():
+        m = written["chess/seq-01/" + img.name.split("/")[-1].replace(".color.png", "")]
+        r, t = _cam_from_world_by_hand(m)
+        np.testing.assert_allclose(img.cam_from_world().rotation.matrix(), r, atol=1e-12)
+        np.testing.assert_allclose(img.cam_from_world().translation, t, atol=1e-12)
+        assert (tmp_path / "cm" / "train" / "images" / img.name).is_file()  # linked next to the model
+
+
+def test_kapture_export_reads_back_in_kapture_with_hand_poses(tmp_path):
+    pytest = __import__("pytest")
+    csv = pytest.importorskip("kapture.io.csv")
+    written = sevenscenes_scene(tmp_path / "src", frames=2)
+    assert main(["convert", "7scenes", str(tmp_path / "src"), str(tmp_path / "ds"), "-q"]) == 0
+    assert main(["export", str(tmp_path / "ds"), "--format", "kapture", str(tmp_path / "kp")]) == 0
+    kd = csv.kapture_from_dir(str(tmp_path / "kp" / "test"))
+    assert list(kd.sensors) == ["kinect"] and kd.sensors["kinect"].camera_params == [640, 480, 525, 525, 320, 240]
+    for ts, sensor, name in kapture_records(kd):
+        m = written["chess/seq-02/" + name.split("/")[-1].replace(".color.png", "")]
+        r, t = _cam_from_world_by_hand(m)
+        pose = kd.trajectories[ts, sensor]  # kapture's device_from_world
+        w, x, y, z = pose.r_raw
+        np.testing.assert_allclose(Rotation.from_quat([x, y, z, w]).as_matrix(), r, atol=1e-12)
+        np.testing.assert_allclose(pose.t_raw, t, atol=1e-12)
+        assert (tmp_path / "kp" / "test" / "sensors" / "records_data" / name).is_file()
+
+
+def kapture_records(kd):
+    return [(ts, s, name) for ts, s, name in __import__("kapture").flatten(kd.records_camera, is_sorted=True)]
+
+
+def test_colmap_and_kapture_refuse_poses_without_intrinsics(tmp_path, capsys):
+    from navvis_fakes import tiny_release
+
+    src = tiny_release(tmp_path / "src", n_loc=2)
+    assert main(["convert", "navvis-indoor", str(src), str(tmp_path / "ds"), "-q"]) == 0
+    for fmt, what in (("colmap", "camera model, parameters and image size"), ("kapture", "image size")):
+        assert main(["export", str(tmp_path / "ds"), "--format", fmt, str(tmp_path / fmt)]) == 1
+        assert f"has no {what}" in capsys.readouterr().err
+        assert not (tmp_path / fmt).exists()
+
+
+def test_per_image_focals_give_one_colmap_camera_and_kapture_sensor_each(tmp_path):
+    pycolmap = __import__("pytest").importorskip("pycolmap")
+    csv = __import__("pytest").importorskip("kapture.io.csv")
+    cambridge_scene(tmp_path / "src", "ShopFacade")  # NVM focal 1600 + k for the k-th image, radial -0.01(k+1)
+    assert main(["convert", "cambridge", str(tmp_path / "src"), str(tmp_path / "ds"), "-q"]) == 0
+    assert main(["export", str(tmp_path / "ds"), "--format", "colmap", str(tmp_path / "cm")]) == 0
+    rec = pycolmap.Reconstruction()
+    rec.read_text(str(tmp_path / "cm" / "train"))
+    focal = {img.name: rec.cameras[img.camera_id].params[0] for img in rec.images.values()}
+    assert focal == {"seq1/frame00001.png": 1600.0, "seq1/frame00002.png": 1601.0}
+    assert main(["export", str(tmp_path / "ds"), "--format", "kapture", str(tmp_path / "kp")]) == 0
+    kd = csv.kapture_from_dir(str(tmp_path / "kp" / "train"))
+    assert sorted(s.camera_params[2] for s in kd.sensors.values()) == [1600.0, 1601.0]

@@ -11,7 +11,8 @@ from lsi_tools.cli._console import escape, out
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="write a dataset folder in another tool's format")
     p.add_argument("out", metavar="OUT", type=Path)
-    p.add_argument("--format", required=True, choices=["posenet", "tum"])
+    p.add_argument("--format", required=True, choices=["posenet", "tum", "colmap", "kapture"],
+                   help="posenet: Cambridge-style text; tum: trajectories; colmap: text model; kapture: 1.1")
     p.add_argument("dest", metavar="DEST", type=Path)
     p.add_argument("--split", help="export this named split (default: the source split where present)")
     p.add_argument("--overwrite", action="store_true")
