@@ -34,8 +34,10 @@ from lsi_tools.schema import column_array, pose_arrays
 COLMAP_IMAGES_HEADER = ("# Image list with two lines of data per image:\n"
                         "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
                         "#   POINTS2D[] as (X, Y, POINT3D_ID)\n")
-COLMAP_CAMERAS_HEADER = "# Camera list with one line of data per camera:\n#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n"
-COLMAP_POINTS_HEADER = "# 3D point list with one line of data per point:\n#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[]\n"
+COLMAP_CAMERAS_HEADER = ("# Camera list with one line of data per camera:\n"
+                         "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n")
+COLMAP_POINTS_HEADER = ("# 3D point list with one line of data per point:\n"
+                        "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[]\n")
 KAPTURE_HEAD = "# kapture format: 1.1\n"
 
 

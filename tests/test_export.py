@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 from cambridge_fakes import tiny_scene as cambridge_scene
 from cambridge_fakes import unit
+from scipy.spatial.transform import Rotation
 from sevenscenes_fakes import tiny_scene as sevenscenes_scene
 
 from lsi_tools import io
