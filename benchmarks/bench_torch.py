@@ -139,15 +139,20 @@ def synthetic_dataset(locations: int) -> Path:
     cap, root = WORK / f"synth-{locations}", WORK / f"synth-{locations}-ds"
     if not (cap / "geo-reference.xml").is_file():
         synthesize(cap, locations=locations, overwrite=True)
-    if not (root / "splits" / "spatial.parquet").is_file():
+    if not (root / "frames.parquet").is_file():
         run_conversion(NavvisIndoor(src=cap), root, images="link", overwrite=True)
-        frames = read_dataset(root).frames
+    frames = read_dataset(root).frames
+    if not (root / "splits" / "spatial.parquet").is_file():
         res = sp.spatial_split(frames, 0.2, 2.0, 0)
         write_split(root, "spatial", res.image_ids, res.labels, res.info, overwrite=True, frames=frames)
+    if not (root / "splits" / "random.parquet").is_file():
+        res = sp.random_split(frames, 0.2, 0)  # context only: test locations interleaved with training
+        write_split(root, "random", res.image_ids, res.labels, res.info, overwrite=True, frames=frames)
     return root
 
 
-def bench_training(locations: int, fresh: bool) -> dict:
+def bench_training(locations: int, fresh: bool, split: str = "spatial", heads: tuple = ("lstm", "linear")
+                   ) -> dict:
     import shutil
 
     from lsi_tools.torch.evaluate import evaluate
@@ -157,13 +162,13 @@ def bench_training(locations: int, fresh: bool) -> dict:
     root = synthetic_dataset(locations)
     if fresh:  # time the feature extraction too, not just a cache hit
         shutil.rmtree(root / "cache" / "features", ignore_errors=True)
-    out: dict = {"locations": locations}
-    for head in ("lstm", "linear"):
+    out: dict = {"locations": locations, "split": split, "heads": list(heads)}
+    for head in heads:
         t0 = time.perf_counter()
-        res = train_regressor(root, "spatial", TrainConfig(model=ModelConfig(head=head)))
+        res = train_regressor(root, split, TrainConfig(model=ModelConfig(head=head)))
         wall = time.perf_counter() - t0
-        path = save_model(root / "models" / f"bench-{head}.pt", res, overwrite=True)
-        m = evaluate(root, "spatial", path)
+        path = save_model(root / "models" / f"bench-{split}-{head}.pt", res, overwrite=True)
+        m = evaluate(root, split, path)
         out[head] = {"train_wall_s": wall, "seconds": res.meta["seconds"], "best_epoch": res.meta["best_epoch"],
                      "n_fit": res.meta["n_fit"], "n_val": res.meta["n_val"],
                      "methods": {k: {"n": v["n"], "median_position_m": v["median_position_m"],
@@ -196,17 +201,24 @@ def main() -> None:
     if not args.skip_train:
         torch.set_num_threads(2)
         cv2.setNumThreads(2)
-        res["training"] = t = bench_training(args.locations, fresh=not args.cached_features)
-        for head in ("lstm", "linear"):
-            h = t[head]
-            print(f"{head}: train {h['train_wall_s']:.1f} s (features {h['seconds']['features']:.1f} s, fit "
-                  f"{h['seconds']['training']:.1f} s), best epoch {h['best_epoch']}, fit/val {h['n_fit']}/{h['n_val']}")
-            for k, v in h["methods"].items():
-                print(f"  {k:<18} n={v['n']:<4} median {v['median_position_m']:.3f} m / "
-                      f"{v['median_rotation_deg']:.2f} deg  within {v['within']}")
-        print(f"LSTM median position / mean-pose median position = {t['lstm_over_mean_pose']:.3f}")
+        res["training"] = bench_training(args.locations, fresh=not args.cached_features)
+        res["training_random_split"] = bench_training(args.locations, fresh=False, split="random", heads=("lstm",))
+        for t in (res["training"], res["training_random_split"]):
+            report_training(t)
     WORK.mkdir(parents=True, exist_ok=True)
     (WORK / "results.json").write_text(json.dumps(res, indent=2) + "\n")
+
+
+def report_training(t: dict) -> None:
+    print(f"split {t['split']!r}:")
+    for head in t["heads"]:
+        h = t[head]
+        print(f"{head}: train {h['train_wall_s']:.1f} s (features {h['seconds']['features']:.1f} s, fit "
+              f"{h['seconds']['training']:.1f} s), best epoch {h['best_epoch']}, fit/val {h['n_fit']}/{h['n_val']}")
+        for k, v in h["methods"].items():
+            print(f"  {k:<18} n={v['n']:<4} median {v['median_position_m']:.3f} m / "
+                  f"{v['median_rotation_deg']:.2f} deg  within {v['within']}")
+    print(f"LSTM median position / mean-pose median position = {t['lstm_over_mean_pose']:.3f}")
 
 
 if __name__ == "__main__":

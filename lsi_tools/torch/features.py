@@ -16,6 +16,7 @@ import uuid
 import zlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -31,12 +32,13 @@ FEATURE_DIM = 1280
 class PooledBackbone(torch.nn.Module):
     """(B, 3, 224, 224) ImageNet-normalised images -> (B, 1280) average-pooled features."""
 
-    def __init__(self, net: torch.nn.Module) -> None:
+    def __init__(self, net: Any) -> None:
         super().__init__()
-        self.net = net
+        self.net = net  # an efficientnet_lite_pytorch EfficientNet (it has extract_features)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net.extract_features(x).mean(dim=(2, 3))
+        feats: torch.Tensor = self.net.extract_features(x)
+        return feats.mean(dim=(2, 3))
 
 
 def load_backbone() -> PooledBackbone:
