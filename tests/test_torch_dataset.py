@@ -164,3 +164,16 @@ def test_bad_inputs(tmp_path):
 
 def test_position_image_is_what_fakes_promise():
     assert position_image(4.0, 2, 2)[0, 0].tolist() == [100, 155, 128]
+
+
+def test_split_naming_unknown_images_is_an_error(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    root = image_dataset(tmp_path, ["train", "test"])
+    path = root / "splits" / "s.parquet"
+    t = pq.read_table(path)
+    pq.write_table(t.set_column(0, "image_id", pa.array(["gone/1", "s1/00001"])).replace_schema_metadata(
+        t.schema.metadata), path)
+    with pytest.raises(LsiError, match="does not have"):
+        PoseDataset(root, "s", "train")

@@ -39,8 +39,10 @@ def select_split(frames: pa.Table, split_table: pa.Table, parts: Sequence[str]) 
     """Row indices into ``frames`` of the images whose split label is in ``parts`` (in frames order)."""
     labels = split_table.filter(pc.is_in(split_table.column("split"), value_set=pa.array(list(parts))))
     rows = pc.index_in(labels.column("image_id"), value_set=frames.column("image_id"))
-    rows = rows.to_numpy(zero_copy_only=False)
-    return np.sort(rows.astype(np.int64))
+    if rows.null_count:
+        raise LsiError(f"the split names {rows.null_count} image_id(s) that frames.parquet does not have "
+                       "(was the dataset converted again after the split was made?)")
+    return np.sort(rows.to_numpy(zero_copy_only=False).astype(np.int64))
 
 
 def pose_stats(frames: pa.Table, split_table: pa.Table) -> dict[str, Any]:
