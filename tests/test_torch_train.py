@@ -113,3 +113,16 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert main(["evaluate", str(root), "--split", "s", "--model", str(tmp_path / "none.pt")]) == 1
     err = capsys.readouterr().err
     assert "no such model file" in err and "Traceback" not in err
+
+
+def test_example_script_runs(tmp_path, capsys):
+    pytest.importorskip("efficientnet_lite_pytorch")
+    import runpy
+    from pathlib import Path
+
+    root = image_dataset(tmp_path, ["train"] * 6 + ["test"] * 2, h=48, w=64)
+    example = Path(__file__).resolve().parents[1] / "examples" / "train_regressor.py"
+    main_fn = runpy.run_path(str(example))["main"]
+    metrics = main_fn([str(root), "--split", "s", "--epochs", "2", "--views", "1"])
+    assert metrics["n_test"] == 2 and set(metrics["methods"]) >= {"retrieval", "mean pose"}
+    assert "batch (4, 3, 224, 224)" in capsys.readouterr().out
