@@ -52,3 +52,14 @@ def test_cli_prepare(tmp_path, capsys):
     assert main(["prepare", str(tmp_path / "nothing")]) == 1
     err = capsys.readouterr().err
     assert "dataset.json" in err and "Traceback" not in err
+
+
+def test_missing_torch_names_the_extra():
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['torch'] = None\n"
+            "from lsi_tools.errors import MissingExtraError\n"
+            "try:\n    import lsi_tools.torch\nexcept MissingExtraError as e:\n    print(e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "lsi-tools[torch]" in out and "'torch'" in out
