@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import pytest
@@ -14,13 +15,14 @@ pytest.importorskip("open3d")
 pytest.importorskip("PIL")
 pytest.importorskip("matplotlib")
 
-TINY = ["--locations", "12", "--image-size", "24x16"]
+TINY = ["--locations", "12", "--image-size", "24x16", "--epochs", "2"]
 
 
 def test_demo_runs_end_to_end_and_refuses_to_overwrite(tmp_path, capsys):
     d = tmp_path / "demo"
-    assert main(["demo", str(d), *TINY]) == 0
+    assert main(["demo", str(d), *TINY, "--no-train"]) == 0
     text = capsys.readouterr().out
+    assert "regressor skipped (--no-train)" in text
     for name in ("official", "spatial-2m"):
         html = d / f"report-{name}.html"
         assert html.is_file() and html.read_text().lstrip().lower().startswith("<!doctype html")
@@ -40,3 +42,11 @@ def test_demo_runs_end_to_end_and_refuses_to_overwrite(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "already exists" in err and "Traceback" not in err
     assert main(["demo", str(d), *TINY, "--overwrite"]) == 0
+    if importlib.util.find_spec("torch") is None:
+        assert "regressor skipped: it needs the [torch] extra" in capsys.readouterr().out
+    else:  # the regressor ran on the spatial split and its section joined that split's report
+        capsys.readouterr()
+        assert (d / "models" / "spatial-2m-lstm.pt").is_file()
+        sections = json.loads((d / "report-spatial-2m.json").read_text())["sections"]
+        ids = [s["id"] for s in sections]
+        assert "regressor" in ids, ids

@@ -1,20 +1,23 @@
 """``lsi demo [DIR]``: the whole job end to end on a synthetic capture that needs no download.
 
 synth -> convert (NavVis layout, and the same capture as a rig capture) -> compare with the ground truth
--> official and spatial splits -> validate each split with its HTML + JSON report. Every stage is the
-same command a user would type (run through ``lsi_tools.cli.main``), printed before it runs.
-Training and evaluating the reference regressor are not part of the demo yet.
+-> official and spatial splits -> validate each split with its HTML + JSON report -> train the reference
+regressor on the spatial split and evaluate it beside the baselines, adding its section to that split's
+report (with the [torch] extra; skipped with a note without it, or with --no-train). Every stage is the same
+command a user would type (run through ``lsi_tools.cli.main``), printed before it runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 from pathlib import Path
 
 from lsi_tools.cli._console import out
 from lsi_tools.cli.synth import add_capture_options
 
 SPLITS = (("official", ["--mode", "official"]), ("spatial-2m", ["--mode", "spatial", "--min-gap", "2"]))
+TRAIN_SPLIT = "spatial-2m"  # the regressor is trained and tested where test is not a copy of train
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="working folder (default: ./demo)")
     add_capture_options(p)
     p.add_argument("--overwrite", action="store_true", help="replace results of an earlier demo in DIR")
+    p.add_argument("--no-train", action="store_true", help="stop after the reports (no regressor)")
+    p.add_argument("--epochs", type=int, default=60, help="regressor training epochs (default 60)")
     p.set_defaults(func=run)
 
 
@@ -61,6 +66,19 @@ def run(args: argparse.Namespace) -> int:
         if rc:
             return rc
         reports.append(html)
+    if args.no_train:
+        out.print("regressor skipped (--no-train)")
+    elif importlib.util.find_spec("torch") is None:
+        out.print("regressor skipped: it needs the [torch] extra (pip install 'lsi-tools[torch]')")
+    else:
+        model = d / "models" / f"{TRAIN_SPLIT}-lstm.pt"
+        rc = _step(["train", str(ds), "--split", TRAIN_SPLIT, "--model", str(model), "--epochs", str(args.epochs),
+                    *ow])
+        rc = rc or _step(["evaluate", str(ds), "--split", TRAIN_SPLIT, "--model", str(model),
+                          "--report", str(d / f"report-{TRAIN_SPLIT}.json"),
+                          "--html", str(d / f"report-{TRAIN_SPLIT}.html"), *ow])
+        if rc:
+            return rc
     out.print(f"demo done in {d}: capture {cap}, dataset {ds}")
     for html in reports:
         out.print(f"  report: {html.resolve()}")
