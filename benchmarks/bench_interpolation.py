@@ -14,7 +14,8 @@ import time
 
 import numpy as np
 
-from lsi_tools.geometry import interpolate_trajectory, quat_normalize
+from lsi_tools.geometry import quat_normalize
+from lsi_tools.interpolate import interpolate_trajectory
 
 
 def loop_interpolate(times, q, c, query):

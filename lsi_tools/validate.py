@@ -4,8 +4,8 @@ Integrity: manifest keys and schema version; frame schema, finite poses, unit an
 unique ids, lat/lon ranges; image files (inside the folder, present, header readable, size as in the
 table; only the header is read); depth files (inside, present, header readable); and, in
 ``validate_cameras``, intrinsics (COLMAP model, param count, focal > 0, principal point inside the image) and
-one model and size per camera_id within a sequence. With a split, ``splitcheck`` adds the split's checks and ``leakage`` the leakage analysis;
-``report`` turns the Report into JSON and HTML.
+one model and size per camera_id within a sequence. With a split, ``splitcheck`` adds the split's checks
+and ``leakage`` the leakage analysis; ``report`` turns the Report into JSON and HTML.
 
 Findings are 'error' (the data is wrong: exit 1), 'warning' (worth a look) or 'info' (a fact, e.g.
 "poses only"). Messages name the row and the image_id so a user can find the culprit.

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from lsi_tools import geometry as g
+from lsi_tools import interpolate as ip
 
 S = np.sqrt(0.5)
 RZ90 = np.array([[S, 0.0, 0.0, S]])  # 90 deg about z, written out by hand
@@ -95,7 +96,7 @@ def test_interpolation_at_and_between_samples():
     times = np.array([0.0, 1.0, 3.0])
     q = np.array([[1.0, 0, 0, 0], RZ90[0], [0.0, 0, 0, 1.0]])  # 0, 90, 180 deg about z
     c = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 2.0, 0]])
-    res = g.interpolate_trajectory(times, q, c, [0.0, 0.5, 1.0, 2.0, 3.0])
+    res = ip.interpolate_trajectory(times, q, c, [0.0, 0.5, 1.0, 2.0, 3.0])
     assert res.valid.all()
     np.testing.assert_array_equal(res.q[[0, 2, 4]], g.quat_canonical(q))  # exact at samples
     np.testing.assert_array_equal(res.centre[[0, 2, 4]], c)
@@ -111,18 +112,18 @@ def test_interpolation_refuses_extrapolation_and_gaps():
     times = np.array([0.0, 1.0, 5.0])
     q = np.tile([1.0, 0, 0, 0], (3, 1))
     c = np.zeros((3, 3))
-    res = g.interpolate_trajectory(times, q, c, [-0.1, 0.5, 3.0, 5.0, 5.1], max_gap=2.0)
+    res = ip.interpolate_trajectory(times, q, c, [-0.1, 0.5, 3.0, 5.0, 5.1], max_gap=2.0)
     np.testing.assert_array_equal(res.valid, [False, True, False, True, False])
-    np.testing.assert_array_equal(res.reason, [g.BEFORE_START, g.OK, g.GAP_TOO_LONG, g.OK, g.AFTER_END])
+    np.testing.assert_array_equal(res.reason, [ip.BEFORE_START, ip.OK, ip.GAP_TOO_LONG, ip.OK, ip.AFTER_END])
     assert np.isnan(res.q[0]).all() and np.isnan(res.centre[2]).all()
     with pytest.raises(ValueError, match="strictly increasing"):
-        g.interpolate_trajectory([0.0, 0.0], q[:2], c[:2], [0.0])
+        ip.interpolate_trajectory([0.0, 0.0], q[:2], c[:2], [0.0])
 
 
 @settings(max_examples=100, deadline=None)
 @given(unit_quats(st.just(2)), st.floats(0, 1))
 def test_slerp_is_on_the_geodesic(q, w):
-    out = g.slerp(q[:1], q[1:], np.array([w]))
+    out = ip.slerp(q[:1], q[1:], np.array([w]))
     total = g.rotation_error_deg(q[:1], q[1:])[0]
     d0 = g.rotation_error_deg(q[:1], out)[0]
     d1 = g.rotation_error_deg(out, q[1:])[0]

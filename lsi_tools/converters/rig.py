@@ -36,18 +36,9 @@ import pyarrow.compute as pc
 
 from lsi_tools.converters.base import FrameChunk, inside_root, option
 from lsi_tools.errors import LsiError, SourceLayoutError
-from lsi_tools.geometry import (
-    AFTER_END,
-    BEFORE_START,
-    GAP_TOO_LONG,
-    compose,
-    elevation_deg,
-    interpolate_trajectory,
-    quat_canonical,
-    quat_multiply,
-    upright_quarter_turns,
-)
+from lsi_tools.geometry import compose, elevation_deg, quat_canonical, quat_multiply, upright_quarter_turns
 from lsi_tools.georef_file import GeorefFile, read_georef_file
+from lsi_tools.interpolate import AFTER_END, BEFORE_START, GAP_TOO_LONG, interpolate_trajectory
 from lsi_tools.rigfiles import RIG_FORMATS, Rig, read_rig
 from lsi_tools.trajectory import NS_PER_UNIT, TRAJECTORY_FORMATS, ImageList, read_image_list, read_trajectory
 
