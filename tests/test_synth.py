@@ -110,6 +110,52 @@ def test_the_two_stairwells_look_the_same(renderer):
     assert np.abs(img1.astype(int) - img2.astype(int)).mean() < 0.05
 
 
+def test_hsv_colours_match_colorsys():
+    import colorsys
+
+    from lsi_tools.synth.looks import hsv_to_rgb
+
+    rng = np.random.default_rng(0)
+    h, s, v = rng.uniform(0, 1, (3, 50))
+    expect = np.array([colorsys.hsv_to_rgb(*x) for x in zip(h, s, v, strict=True)])
+    assert np.abs(hsv_to_rgb(h, s, v) - expect).max() < 1e-6
+
+
+def test_walls_and_floors_differ_from_place_to_place_but_the_stairwells_are_mirrored(scene):
+    grid = scene.region
+    ny, nx = grid.shape
+    step = {0: (0, 1), 1: (0, -1), 2: (1, 0), 3: (-1, 0)}   # face direction -> (dj, di) of the cell it faces
+    turned = {0: 1, 1: 0, 2: 3, 3: 2}
+    corridor_faces, mirrored = set(), 0
+    for j in range(1, ny - 1):
+        for i in range(1, nx - 1):
+            if grid[j, i]:
+                continue
+            for d, (dj, di) in step.items():
+                code = grid[j + dj, i + di]
+                if code == sc.CORRIDOR:
+                    corridor_faces.add(tuple(np.round(scene.wall_rgb[j, i, d], 4)))
+                if code == sc.STAIRS and i + di > nx / 2:
+                    assert np.array_equal(scene.wall_rgb[j, i, d], scene.wall_rgb[ny - 1 - j, nx - 1 - i, turned[d]])
+                    mirrored += 1
+    assert len(corridor_faces) >= 20 and mirrored > 20
+    stairs = np.argwhere(grid == sc.STAIRS)
+    for j, i in stairs:
+        assert np.array_equal(scene.floor_rgb[j, i], scene.floor_rgb[ny - 1 - j, nx - 1 - i])
+        assert scene.floor_pat[j, i] == scene.floor_pat[ny - 1 - j, nx - 1 - i]
+    corridor = grid == sc.CORRIDOR
+    assert len(np.unique(scene.floor_rgb[corridor], axis=0)) >= 8
+    assert len(scene.posters) >= 40
+
+
+def test_two_corridor_views_far_apart_look_different(renderer):
+    params = np.array([20.0, 20.0, W / 2, H / 2])
+    east = np.column_stack([[0, -1.0, 0], [0, 0, -1.0], [1.0, 0, 0]])   # x right = -y, y down = -z, z = +x
+    img_a, _ = renderer.render(quat_of(east), np.array([[3.0, 1.25, 1.85]]), params, W, H)
+    img_b, _ = renderer.render(quat_of(east), np.array([[12.0, 1.25, 1.85]]), params, W, H)
+    assert np.abs(img_a.astype(int) - img_b.astype(int)).mean() > 15
+
+
 def test_rig_has_the_tum_lsi_geometry():
     from lsi_tools.geometry import elevation_deg, quat_to_matrix, upright_quarter_turns
 

@@ -6,7 +6,9 @@ direction has unit z, so the hit distance open3d returns is the z-depth of the h
 
 Shading: a head-light Lambert term (the trolley carries the light, as a flash would), a mild distance
 fall-off, and per-material colour: flat walls, tiled floors coloured by region, a ceiling with a tile grid
-and light panels (which glow, unshaded), procedural posters and wooden doors.
+and light panels (which glow, unshaded), procedural posters and wooden doors. Walls, floor zones and
+the ceiling's tint are looked up per grid cell in the scene's colour tables (``looks``), so colours can
+change along one long wall box.
 """
 
 from __future__ import annotations
@@ -82,6 +84,7 @@ class Renderer:
         p = rays[:, :3] + d * th[:, None]
         col = s.rgb[f]
         mat = s.material[f]
+        self._walls(col, mat == sc.WALL, f, p)
         self._floor(col, mat == sc.FLOOR, p)
         glow = self._ceiling(col, mat == sc.CEILING, p)
         self._textured(col, mat, f, p)
@@ -94,11 +97,34 @@ class Renderer:
         np.clip(col, 0.0, 1.0, out=col)
         return (col * 255.0 + 0.5).astype(np.uint8)
 
+    def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        i = np.clip(np.floor((xy[:, 0] - sc.X0) / sc.CELL).astype(np.int64), 0, sc.NX - 1)
+        j = np.clip(np.floor((xy[:, 1] - sc.Y0) / sc.CELL).astype(np.int64), 0, sc.NY - 1)
+        return j, i
+
+    def _walls(self, col: np.ndarray, sel: np.ndarray, f: np.ndarray, p: np.ndarray) -> None:
+        """Colour of the wall cell behind each hit, for the direction its face looks in."""
+        n = self._normals[f[sel]]
+        vertical = np.abs(n[:, 2]) < 0.5
+        idx = np.flatnonzero(sel)[vertical]
+        n = n[vertical]
+        j, i = self._cells(p[idx, :2] - 0.25 * n[:, :2])   # a quarter cell behind the face: its wall cell
+        along_x = np.abs(n[:, 0]) > np.abs(n[:, 1])
+        d = np.where(along_x, np.where(n[:, 0] > 0, 0, 1), np.where(n[:, 1] > 0, 2, 3))
+        col[idx] = self.scene.wall_rgb[j, i, d]
+
     def _floor(self, col: np.ndarray, sel: np.ndarray, p: np.ndarray) -> None:
+        """Zone colour times the zone's tile pattern. Patterns are even functions of the offset from
+        CENTRE, so they are unchanged by the half turn that maps one stairwell onto the other."""
         q = p[sel]
-        region = sc.cell_region(self.scene.region, q[:, :2].astype(np.float64))
-        tile = (np.floor(q[:, 0] / 0.5) + np.floor(q[:, 1] / 0.5)) % 2
-        col[sel] = sc.FLOOR_RGB[region] * np.where(tile > 0, 0.86, 1.0)[:, None]
+        j, i = self._cells(q[:, :2])
+        gx, gy = (q[:, 0] - sc.CENTRE[0]) * np.pi, (q[:, 1] - sc.CENTRE[1]) * np.pi
+        pat = self.scene.floor_pat[j, i]
+        checker = np.cos(2 * gx) * np.cos(2 * gy) > 0                 # 0.5 m tiles
+        small = np.cos(4 * gx) * np.cos(4 * gy) > 0                   # 0.25 m tiles
+        stripe = np.where(pat == 1, np.cos(2.5 * gx), np.cos(2.5 * gy)) > 0.3
+        dark = np.select([pat == 0, pat == 3], [checker, small], stripe)
+        col[sel] = self.scene.floor_rgb[j, i] * np.where(dark, 0.8, 1.0)[:, None]
 
     def _ceiling(self, col: np.ndarray, sel: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Tile grid lines and light panels; returns which of ALL hits glow.
@@ -110,7 +136,8 @@ class Renderer:
         gx, gy = (q[:, 0] - sc.CENTRE[0]) / 0.6, (q[:, 1] - sc.CENTRE[1]) / 0.6
         line = (np.abs(gx - np.round(gx)) < 0.025) | (np.abs(gy - np.round(gy)) < 0.025)
         panel = (np.floor(gx) % 5 == 2) & (np.floor(gy) % 3 == 1) & ~line
-        c = col[sel]
+        j, i = self._cells(q[:, :2])
+        c = 0.8 * col[sel] + 0.2 * self.scene.floor_rgb[j, i]   # a faint tint of the floor zone below
         c[line] *= 0.65
         c[panel] = 1.0
         col[sel] = c

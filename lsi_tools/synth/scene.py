@@ -18,12 +18,14 @@ from typing import Any
 
 import numpy as np
 
+from lsi_tools.synth import looks
+
 CELL = 0.5
 CEILING_M = 3.0
 X0, Y0, NX, NY = -5.5, -0.5, 66, 22          # grid: x in [-5.5, 27.5], y in [-0.5, 10.5]
 CENTRE = (11.0, 5.0)                          # the grid (and the stairwells) are symmetric about it
 
-FLAT, FLOOR, CEILING, POSTER, DOOR = 0, 1, 2, 3, 4
+FLAT, FLOOR, CEILING, POSTER, DOOR, WALL = 0, 1, 2, 3, 4, 5
 CORRIDOR, ROOM_A, ROOM_B, STAIRS = 1, 2, 3, 4   # region codes of free cells (0 = wall)
 
 # Free rectangles (x0, x1, y0, y1, region), in metres on the grid.
@@ -35,17 +37,17 @@ FREE = [
     (-5.0, -0.5, 3.0, 7.0, STAIRS), (-0.5, 0.0, 4.0, 6.0, STAIRS),               # stairwell 1 + doorway
     (22.5, 27.0, 3.0, 7.0, STAIRS), (22.0, 22.5, 4.0, 6.0, STAIRS),              # its 180-degree twin
 ]
-WALL_RGB = {CORRIDOR: (0.80, 0.78, 0.72), ROOM_A: (0.58, 0.70, 0.84), ROOM_B: (0.70, 0.82, 0.60),
-            STAIRS: (0.62, 0.62, 0.66)}
-FLOOR_RGB = np.array([[0.3, 0.3, 0.3], [0.55, 0.55, 0.58], [0.62, 0.46, 0.30], [0.45, 0.52, 0.62],
-                      [0.50, 0.50, 0.48]])  # indexed by region code
 # Faces of corridor walls that carry posters and doors: (axis of the wall plane, its coordinate, normal
 # sign, along-wall range); doorways and corners are kept clear by DOORWAYS.
 CORRIDOR_WALLS = [("y", 0.0, 1, (0.0, 22.0)), ("y", 10.0, -1, (0.0, 22.0)), ("x", 0.0, 1, (0.0, 10.0)),
                   ("x", 22.0, -1, (0.0, 10.0)), ("y", 2.5, -1, (2.5, 19.5)), ("y", 7.5, 1, (2.5, 19.5)),
                   ("x", 2.5, -1, (2.5, 7.5)), ("x", 19.5, 1, (2.5, 7.5))]
+# Room faces: (axis, coordinate, normal sign, along-wall range, region code of the room).
+ROOM_WALLS = [("y", 3.0, 1, (3.0, 9.5)), ("y", 7.0, -1, (3.0, 9.5)), ("x", 3.0, 1, (3.0, 7.0)),
+              ("x", 9.5, -1, (3.0, 7.0)), ("y", 3.0, 1, (10.0, 19.0)), ("y", 7.0, -1, (10.0, 19.0)),
+              ("x", 10.0, 1, (3.0, 7.0)), ("x", 19.0, -1, (3.0, 7.0))]
 DOORWAYS = {("y", 2.5): [(5.5, 7.0), (16.0, 17.5)], ("y", 7.5): [(13.0, 14.5)], ("x", 0.0): [(4.0, 6.0)],
-            ("x", 22.0): [(4.0, 6.0)]}
+            ("x", 22.0): [(4.0, 6.0)], ("y", 3.0): [(5.5, 7.0), (16.0, 17.5)], ("y", 7.0): [(13.0, 14.5)]}
 FURNITURE = [(7.5, 9.0, 3.5, 5.0, 0.75, (0.45, 0.30, 0.20)), (3.2, 4.2, 6.0, 6.8, 1.8, (0.85, 0.85, 0.80)),
              (17.5, 18.7, 5.2, 6.8, 1.1, (0.30, 0.35, 0.55)), (10.3, 12.0, 6.0, 6.8, 0.75, (0.45, 0.30, 0.20))]
 
@@ -63,6 +65,9 @@ class Scene:
     tex_v: np.ndarray        # (F, 3) texture v axis / height
     posters: np.ndarray      # (P, TH, TW, 3) float32 poster images
     region: np.ndarray       # (NY, NX) int8 region code per grid cell (0 = wall)
+    wall_rgb: np.ndarray     # (NY, NX, 4, 3) colour of each wall cell's face looking +x, -x, +y, -y
+    floor_rgb: np.ndarray    # (NY, NX, 3) floor colour per cell (by zone)
+    floor_pat: np.ndarray    # (NY, NX) int8 tile pattern code per cell (by zone)
 
 
 def region_grid() -> np.ndarray:
@@ -120,7 +125,7 @@ def _wall_boxes(parts: _Parts, grid: np.ndarray) -> None:
         edges = np.flatnonzero(np.diff(row.astype(np.int8)))
         for a, b in zip(edges[::2], edges[1::2], strict=True):
             parts.box((X0 + CELL * a, Y0 + CELL * j, 0.0), (X0 + CELL * b, Y0 + CELL * (j + 1), CEILING_M),
-                      FLAT, (0.7, 0.7, 0.7))
+                      WALL, (0.7, 0.7, 0.7))
 
 
 def _item_frame(axis: str, coord: float, normal: int, a0: float, width: float, z0: float, height: float
@@ -149,31 +154,62 @@ def _clear(axis: str, coord: float, a0: float, a1: float, lim: tuple[float, floa
     return all(a1 < d0 - 0.3 or a0 > d1 + 0.3 for d0, d1 in DOORWAYS.get((axis, coord), []))
 
 
+def _poster(parts: _Parts, n_tex: list[int], wall: tuple, a: float, w: float, z0: float, h: float) -> None:
+    axis, coord, normal = wall[:3]
+    lo, hi, fr = _item_frame(axis, coord, normal, a, w, z0, h)
+    parts.box(lo, hi, POSTER, (1.0, 1.0, 1.0), n_tex[0], fr)
+    n_tex[0] += 1
+
+
+def _door(parts: _Parts, rng: np.random.Generator, n_tex: list[int], wall: tuple, a: float) -> None:
+    """A closed door of its own colour, with a small name plate (a poster of its own) beside it."""
+    axis, coord, normal = wall[:3]
+    lo, hi, fr = _item_frame(axis, coord, normal, a, 0.95, 0.0, 2.1)
+    parts.box(lo, hi, DOOR, tuple(looks.random_colours(1, rng, (0.3, 0.9), (0.35, 0.85))[0]), -1, fr)
+    _poster(parts, n_tex, wall, a + (1.05 if normal > 0 else -0.37), 0.32, 1.45, 0.22)
+
+
+def _object(parts: _Parts, rng: np.random.Generator, wall: tuple, a: float, w: float) -> None:
+    """A box standing against a corridor wall (cabinet, bin, crate): at most 0.4 m deep."""
+    axis, coord, normal = wall[:3]
+    depth, height = rng.uniform(0.25, 0.4), rng.uniform(0.4, 1.3)
+    across = (coord, coord + normal * depth)
+    lo_c, hi_c = min(across), max(across)
+    lo, hi = ((a, lo_c, 0.0), (a + w, hi_c, height)) if axis == "y" else ((lo_c, a, 0.0), (hi_c, a + w, height))
+    parts.box(lo, hi, FLAT, tuple(looks.random_colours(1, rng, (0.3, 0.95), (0.3, 0.9))[0]))
+
+
 def _wall_items(parts: _Parts, rng: np.random.Generator, n_tex: list[int]) -> None:
-    """Posters and closed doors along the corridor walls, placed in 2.5 m slots by the seed."""
-    for axis, coord, normal, lim in CORRIDOR_WALLS:
-        for a in np.arange(lim[0] + 0.8, lim[1] - 0.8, 2.5):
-            kind = rng.choice(3, p=[0.5, 0.3, 0.2])
-            if kind == 0:
-                w, h, z0 = rng.uniform(0.6, 1.1), rng.uniform(0.7, 1.2), rng.uniform(1.0, 1.4)
-                if _clear(axis, coord, a, a + w, lim):
-                    lo, hi, fr = _item_frame(axis, coord, normal, a, w, z0, h)
-                    parts.box(lo, hi, POSTER, (1.0, 1.0, 1.0), n_tex[0], fr)
-                    n_tex[0] += 1
-            elif kind == 1 and _clear(axis, coord, a, a + 0.95, lim):
-                lo, hi, fr = _item_frame(axis, coord, normal, a, 0.95, 0.0, 2.1)
-                hue = rng.uniform(0.8, 1.1)
-                parts.box(lo, hi, DOOR, (0.55 * hue, 0.36 * hue, 0.20), -1, fr)
+    """Posters (several sizes and heights), doors and objects along every corridor and room wall.
+
+    Slots 0.6 to 2.2 m apart; about a fifth of them stay empty, so bare stretches of wall remain. Doors and
+    objects only in corridors; room posters hang at 0.9 m or higher.
+    """
+    for wall in CORRIDOR_WALLS + ROOM_WALLS:
+        axis, coord, _, lim = wall[:4]
+        in_room = wall in ROOM_WALLS
+        a = lim[0] + rng.uniform(0.6, 1.4)
+        while a < lim[1] - 0.8:
+            kind = rng.choice(4, p=[0.6, 0.12, 0.1, 0.18])
+            w = rng.uniform(0.4, 1.4)
+            if in_room and kind in (1, 2):
+                kind = 0
+            if kind == 0 and _clear(axis, coord, a, a + w, lim):
+                z0 = rng.uniform(0.9 if in_room else 0.3, 1.8)
+                _poster(parts, n_tex, wall, a, w, z0, min(rng.uniform(0.4, 1.2), 2.7 - z0))
+            elif kind == 1 and _clear(axis, coord, a - 0.4, a + 1.4, lim):
+                _door(parts, rng, n_tex, wall, a)
+                w = 1.35
+            elif kind == 2 and _clear(axis, coord, a, a + w, lim):
+                _object(parts, rng, wall, a, w)
+                if rng.uniform() < 0.5:  # something hangs above it
+                    _poster(parts, n_tex, wall, a, w, 1.5, rng.uniform(0.4, 0.9))
+            a += w + rng.uniform(0.2, 0.8)
 
 
-def _room_items(parts: _Parts, n_tex: list[int]) -> None:
-    for x0, x1, y0, y1, h, rgb in FURNITURE:
-        parts.box((x0, y0, 0.0), (x1, y1, h), FLAT, rgb)
-    for axis, coord, normal, a0 in [("y", 7.0, -1, 4.0), ("x", 3.0, 1, 3.5), ("y", 3.0, 1, 11.0),
-                                    ("x", 19.0, -1, 3.6), ("y", 7.0, -1, 15.5)]:
-        lo, hi, fr = _item_frame(axis, coord, normal, a0, 1.2, 1.2, 0.9)
-        parts.box(lo, hi, POSTER, (1.0, 1.0, 1.0), n_tex[0], fr)
-        n_tex[0] += 1
+def _room_items(parts: _Parts, rng: np.random.Generator) -> None:
+    for x0, x1, y0, y1, h, _ in FURNITURE:
+        parts.box((x0, y0, 0.0), (x1, y1, h), FLAT, tuple(looks.random_colours(1, rng, (0.2, 0.8), (0.3, 0.85))[0]))
 
 
 def _stairwell(parts: _Parts, sign_tex: int) -> None:
@@ -201,21 +237,16 @@ def _floor_and_ceiling(parts: _Parts) -> None:
     parts.box((X0, Y0, CEILING_M), (x1, y1, CEILING_M + 0.1), CEILING, (0.92, 0.92, 0.90))
 
 
-def poster_images(n: int, rng: np.random.Generator, th: int = 24, tw: int = 32) -> np.ndarray:
-    """Procedural posters: a background, a few coloured blocks, a disc and a band of 'text' marks."""
-    yy, xx = np.mgrid[0:th, 0:tw]
-    out = np.empty((n, th, tw, 3), dtype=np.float32)
-    for p in range(n):
-        img = np.broadcast_to(rng.uniform(0.2, 1.0, 3), (th, tw, 3)).copy()
-        for _ in range(rng.integers(2, 5)):
-            r0, c0 = rng.integers(0, th - 4), rng.integers(0, tw - 4)
-            img[r0:r0 + rng.integers(3, th // 2), c0:c0 + rng.integers(3, tw // 2)] = rng.uniform(0, 1, 3)
-        cy, cx, rad = rng.uniform(4, th - 4), rng.uniform(4, tw - 4), rng.uniform(2.5, 6)
-        img[(yy - cy) ** 2 + (xx - cx) ** 2 < rad ** 2] = rng.uniform(0, 1, 3)
-        marks = (yy < 4) & (xx % 3 != 0) & (rng.uniform(size=(th, tw)) < 0.7)
-        img[marks] = 0.08
-        out[p] = img
-    return out
+def _base_hue(grid: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(NY, NX) wall hue of each free cell: the angle round the plan's centre on the ring corridor (one
+    turn of the colour circle, from a seeded start), one seeded hue per room and for the stairwells."""
+    xc = X0 + CELL * (np.arange(NX) + 0.5)
+    yc = Y0 + CELL * (np.arange(NY) + 0.5)
+    gx, gy = np.meshgrid((xc - CENTRE[0]) / 11.0, (yc - CENTRE[1]) / 5.0)
+    hue = (np.arctan2(gy, gx) / (2 * np.pi) + rng.uniform()) % 1.0
+    for code in (ROOM_A, ROOM_B, STAIRS):
+        hue[grid == code] = rng.uniform()
+    return hue
 
 
 def build_scene(seed: int) -> Scene:
@@ -227,10 +258,9 @@ def build_scene(seed: int) -> Scene:
     parts = _Parts()
     n_tex = [1]  # texture 0 is the stairwell sign, shared by both stairwells
     _wall_boxes(parts, grid)
-    n_wall_parts = len(parts.meshes)
     _floor_and_ceiling(parts)
     _wall_items(parts, rng, n_tex)
-    _room_items(parts, n_tex)
+    _room_items(parts, rng)
     _stairwell(parts, 0)
     counts = [len(m.faces) for m in parts.meshes]
     mesh: Any = trimesh.util.concatenate(parts.meshes)
@@ -240,10 +270,8 @@ def build_scene(seed: int) -> Scene:
     tex = np.array([a[2] for a in parts.attrs], dtype=np.int32)[rep]
     o, u, v = (np.array([a[k] for a in parts.attrs], dtype=np.float64)[rep] for k in (3, 4, 5))
     normals = np.asarray(mesh.face_normals, dtype=np.float64)
-    # Walls take the colour of the region their face looks into (a wall between two rooms has two colours).
-    centres = np.asarray(mesh.triangles_center) + 0.25 * normals
-    looks_into = cell_region(grid, centres[:, :2])
-    for code, col in WALL_RGB.items():
-        rgb[(mat == FLAT) & (looks_into == code) & (np.abs(normals[:, 2]) < 0.5) & (rep < n_wall_parts)] = col
+    centre_i = (CENTRE[0] - X0) / CELL
+    wall_rgb = looks.wall_colours(grid, _base_hue(grid, rng), rng, STAIRS, centre_i)
+    floor_rgb, floor_pat = looks.floor_zones(grid, rng, STAIRS, centre_i)
     return Scene(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces), normals, mat, rgb, tex,
-                 o, u, v, poster_images(n_tex[0], rng), grid)
+                 o, u, v, looks.poster_images(n_tex[0], rng), grid, wall_rgb, floor_rgb, floor_pat)
