@@ -53,6 +53,26 @@ def test_carve_validation_is_inside_train_and_apart(tmp_path):
         carve_validation(frames, table, 0.0, 0.0, seed=0)
 
 
+def test_carve_validation_takes_the_region_size(tmp_path):
+    root = image_dataset(tmp_path, labels_every_fifth(40), h=8, w=8, spacing=0.25)   # x = 0.25 * i
+    frames = read_dataset(root).frames
+    table, _ = read_split(root, "s")
+
+    def val_x(region):
+        _, val = carve_validation(frames, table, 0.25, 0.0, seed=0, region_size=region)
+        return np.sort([int(v.split("/")[-1]) * 0.25 for v in val])
+
+    one_block = val_x(1000.0)      # one cell holds everything: validation is one sweep along x
+    assert len(one_block) >= 4
+    assert one_block.max() - one_block.min() <= 0.25 * (len(one_block) * 5 / 4 + 1)
+    # Cells of 2 m: validation takes whole cells (all their training locations) but for the last one.
+    train_x = np.array([i * 0.25 for i, lab in enumerate(labels_every_fifth(40)) if lab == "train"])
+    val = val_x(2.0)
+    cells = np.unique(np.floor(val / 2.0))
+    partial = [c for c in cells if np.sum(np.floor(val / 2.0) == c) < np.sum(np.floor(train_x / 2.0) == c)]
+    assert len(cells) >= 2 and len(partial) <= 1
+
+
 def test_view_offsets():
     o = view_offsets("a/b", (40, 50), 32, 3, seed=0)
     assert o[0].tolist() == [4, 9]                          # (40 - 32) // 2, (50 - 32) // 2

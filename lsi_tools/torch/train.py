@@ -42,6 +42,7 @@ class TrainConfig:
     beta: float = 1.0             # weight of the quaternion term (positions are normalised, see above)
     val_fraction: float = 0.15    # share of training locations held out for model selection
     val_min_gap: float | None = None  # metres between fit and validation locations (default: the split's)
+    val_region_size: float | None = None  # size of the validation regions (default: the split's region size)
     views: int = 4                # cached crops per training image (view 0 = centre)
     size: int = 256
     crop: int = 224
@@ -65,17 +66,18 @@ class TrainResult:
     meta: dict[str, Any]      # everything saved beside the weights (config, stats, history, selection)
 
 
-def carve_validation(frames: pa.Table, split_table: pa.Table, fraction: float, min_gap: float, seed: int
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def carve_validation(frames: pa.Table, split_table: pa.Table, fraction: float, min_gap: float, seed: int,
+                     region_size: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(fit ids, validation ids) from the split's train images: a spatial split of the training locations
-    (whole regions, locations within ``min_gap`` of validation dropped), so selection is not flattered by
-    neighbours of the validation images."""
+    (whole regions of ``region_size`` metres, locations within ``min_gap`` of validation dropped), so
+    selection is not flattered by neighbours of the validation images and sees test-like held-out places."""
     from lsi_tools.split import spatial_split
 
     if not 0.0 < fraction < 1.0:
         raise LsiError(f"--val-fraction must be between 0 and 1 (exclusive), got {fraction:g}")
     rows = select_split(frames, split_table, ["train"])
-    res = spatial_split(frames.take(pa.array(rows)), fraction, min_gap, seed, keep_ceiling=True)
+    res = spatial_split(frames.take(pa.array(rows)), fraction, min_gap, seed, region_size=region_size,
+                        keep_ceiling=True)
     fit, val = res.image_ids[res.labels == "train"], res.image_ids[res.labels == "test"]
     if len(fit) == 0 or len(val) == 0:
         raise LsiError(f"carving a validation part ({fraction:g} of {len(rows)} training images, min gap "
@@ -187,8 +189,10 @@ def train_regressor(root: str | Path, split_name: str, cfg: TrainConfig = TrainC
     ds = read_dataset(root)
     split_table, info = read_split(root, split_name)
     stats = pose_stats(ds.frames, split_table)
-    gap = cfg.val_min_gap if cfg.val_min_gap is not None else float(info.get("params", {}).get("min_gap_m", 0.0))
-    fit_ids, val_ids = carve_validation(ds.frames, split_table, cfg.val_fraction, gap, cfg.seed)
+    params = info.get("params", {})
+    gap = cfg.val_min_gap if cfg.val_min_gap is not None else float(params.get("min_gap_m", 0.0))
+    region = cfg.val_region_size if cfg.val_region_size is not None else params.get("region_size_m")
+    fit_ids, val_ids = carve_validation(ds.frames, split_table, cfg.val_fraction, gap, cfg.seed, region)
     ids, feats = cached_features(root, split_name, ["train"], cfg.views, cfg.size, cfg.crop, cfg.seed,
                                  backbone, cfg.workers, on_image)
     t1 = time.perf_counter()
@@ -200,7 +204,8 @@ def train_regressor(root: str | Path, split_name: str, cfg: TrainConfig = TrainC
     model, hist = fit(feats[fi], q_all[fi], t_all[fi], feats[vi, 0], q_all[vi], t_all[vi], stats, cfg, on_epoch)
     t2 = time.perf_counter()
     meta = {"format": MODEL_FORMAT, "backbone": BACKBONE, "split": split_name, "config": cfg.to_dict(),
-            "stats": stats, "n_fit": int(len(fi)), "n_val": int(len(vi)), "val_min_gap_m": gap, **hist,
+            "stats": stats, "n_fit": int(len(fi)), "n_val": int(len(vi)), "val_min_gap_m": gap,
+            "val_region_size_m": region, **hist,
             "seconds": {"features": t1 - t0, "training": t2 - t1, "total": t2 - t0}}
     return TrainResult(model, meta)
 
