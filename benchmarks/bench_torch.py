@@ -4,9 +4,10 @@
     images per second on ONE core (OpenCV and torch limited to one thread): PoseDataset (reduced JPEG
     decoding + antialiased resize + crop) vs the obvious baseline, Pillow's full decode, resize of the
     shorter side to 256, crop and normalise. Both produce the same tensor shape; best of 3 passes each.
-(2) `lsi synth` capture (80 locations, 480 images of 320x240) -> NavVis conversion -> spatial split
-    (--min-gap 2) -> train the LSTM regressor (features + fit, timed: target < 5 min on 2 cores) and the
-    linear ablation -> evaluate beside retrieval, pose oracle and mean pose on the test images.
+(2) `lsi synth` capture (250 locations, 1,500 images of 320x240) -> NavVis conversion -> spatial split
+    (--min-gap 1, --region-size 3) -> train the LSTM regressor (features + fit, timed: target < 5 min on
+    2 cores) and the linear ablation -> evaluate beside retrieval, pose oracle and mean pose on the test
+    images; then the LSTM on a random split as context (retrieval there checks that images carry signal).
 
 Run: .venv/bin/python benchmarks/bench_torch.py [--skip-train] [--images N]
 Work files go to benchmarks/_work/ (git-ignored).
@@ -128,8 +129,9 @@ def bench_decoding(n: int, content: str) -> dict:
             "mean_abs_diff_vs_pil": float((a - b).abs().mean())}
 
 
-def synthetic_dataset(locations: int) -> Path:
-    """Synthetic capture -> NavVis conversion -> spatial split (min gap 2 m), each made once."""
+def synthetic_dataset(locations: int, min_gap: float = 1.0, region_size: float | None = 3.0) -> tuple[Path, str]:
+    """Synthetic capture -> NavVis conversion -> spatial split (min gap, region size), each made once.
+    Returns the dataset folder and the spatial split's name."""
     from lsi_tools import split as sp
     from lsi_tools.converters.base import run_conversion
     from lsi_tools.converters.navvis import NavvisIndoor
@@ -142,35 +144,39 @@ def synthetic_dataset(locations: int) -> Path:
     if not (root / "frames.parquet").is_file():
         run_conversion(NavvisIndoor(src=cap), root, images="link", overwrite=True)
     frames = read_dataset(root).frames
-    if not (root / "splits" / "spatial.parquet").is_file():
-        res = sp.spatial_split(frames, 0.2, 2.0, 0)
-        write_split(root, "spatial", res.image_ids, res.labels, res.info, overwrite=True, frames=frames)
+    spatial = f"spatial-gap{min_gap:g}-region{region_size if region_size is not None else 'default'}"
+    if not (root / "splits" / f"{spatial}.parquet").is_file():
+        res = sp.spatial_split(frames, 0.2, min_gap, 0, region_size=region_size)
+        write_split(root, spatial, res.image_ids, res.labels, res.info, overwrite=True, frames=frames)
     if not (root / "splits" / "random.parquet").is_file():
         res = sp.random_split(frames, 0.2, 0)  # context only: test locations interleaved with training
         write_split(root, "random", res.image_ids, res.labels, res.info, overwrite=True, frames=frames)
-    return root
+    return root, spatial
 
 
-def bench_training(locations: int, fresh: bool, split: str = "spatial", heads: tuple = ("lstm", "linear")
-                   ) -> dict:
+def bench_training(root: Path, split: str, cfg: dict, fresh: bool, heads: tuple = ("lstm", "linear")) -> dict:
+    """Train each head on ``split`` (features timed too when ``fresh``) and evaluate it beside the baselines."""
     import shutil
 
     from lsi_tools.torch.evaluate import evaluate
     from lsi_tools.torch.model import ModelConfig
     from lsi_tools.torch.train import TrainConfig, save_model, train_regressor
 
-    root = synthetic_dataset(locations)
     if fresh:  # time the feature extraction too, not just a cache hit
         shutil.rmtree(root / "cache" / "features", ignore_errors=True)
-    out: dict = {"locations": locations, "split": split, "heads": list(heads)}
+    out: dict = {"split": split, "heads": list(heads), "config": cfg}
+    model_keys = {"hidden", "dropout"}
     for head in heads:
+        mcfg = ModelConfig(head=head, **{k: v for k, v in cfg.items() if k in model_keys})
+        tcfg = TrainConfig(model=mcfg, **{k: v for k, v in cfg.items() if k not in model_keys})
         t0 = time.perf_counter()
-        res = train_regressor(root, split, TrainConfig(model=ModelConfig(head=head)))
+        res = train_regressor(root, split, tcfg)
         wall = time.perf_counter() - t0
         path = save_model(root / "models" / f"bench-{split}-{head}.pt", res, overwrite=True)
         m = evaluate(root, split, path)
         out[head] = {"train_wall_s": wall, "seconds": res.meta["seconds"], "best_epoch": res.meta["best_epoch"],
-                     "n_fit": res.meta["n_fit"], "n_val": res.meta["n_val"],
+                     "n_fit": res.meta["n_fit"], "n_val": res.meta["n_val"], "val": res.meta["val"],
+                     "n_train": m["n_train"], "n_test": m["n_test"],
                      "methods": {k: {"n": v["n"], "median_position_m": v["median_position_m"],
                                      "median_rotation_deg": v["median_rotation_deg"],
                                      "within": [w["share"] for w in v["within"]]}
@@ -183,7 +189,14 @@ def bench_training(locations: int, fresh: bool, split: str = "spatial", heads: t
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--images", type=int, default=8, help="4592x3448 JPEGs in the decoding benchmark")
-    ap.add_argument("--locations", type=int, default=80, help="synthetic capture size")
+    ap.add_argument("--locations", type=int, default=250, help="synthetic capture size")
+    ap.add_argument("--min-gap", type=float, default=1.0, help="spatial split: metres between train and test")
+    ap.add_argument("--region-size", type=float, default=3.0, help="spatial split: test region size (m)")
+    ap.add_argument("--epochs", type=int, default=60)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--hidden", type=int, default=128, help="hidden size of each LSTM")
+    ap.add_argument("--dropout", type=float, default=0.5)
+    ap.add_argument("--views", type=int, default=4)
     ap.add_argument("--skip-train", action="store_true")
     ap.add_argument("--skip-decode", action="store_true")
     ap.add_argument("--cached-features", action="store_true", help="reuse cached features (time the fit only)")
@@ -201,8 +214,11 @@ def main() -> None:
     if not args.skip_train:
         torch.set_num_threads(2)
         cv2.setNumThreads(2)
-        res["training"] = bench_training(args.locations, fresh=not args.cached_features)
-        res["training_random_split"] = bench_training(args.locations, fresh=False, split="random", heads=("lstm",))
+        root, spatial = synthetic_dataset(args.locations, args.min_gap, args.region_size)
+        cfg = {"epochs": args.epochs, "lr": args.lr, "views": args.views, "hidden": args.hidden,
+               "dropout": args.dropout}
+        res["training"] = bench_training(root, spatial, cfg, fresh=not args.cached_features)
+        res["training_random_split"] = bench_training(root, "random", cfg, fresh=False, heads=("lstm",))
         for t in (res["training"], res["training_random_split"]):
             report_training(t)
     WORK.mkdir(parents=True, exist_ok=True)
@@ -214,7 +230,8 @@ def report_training(t: dict) -> None:
     for head in t["heads"]:
         h = t[head]
         print(f"{head}: train {h['train_wall_s']:.1f} s (features {h['seconds']['features']:.1f} s, fit "
-              f"{h['seconds']['training']:.1f} s), best epoch {h['best_epoch']}, fit/val {h['n_fit']}/{h['n_val']}")
+              f"{h['seconds']['training']:.1f} s), best epoch {h['best_epoch']}, fit/val {h['n_fit']}/{h['n_val']} "
+              f"(validation median {h['val']['median_position_m']:.2f} m), train/test {h['n_train']}/{h['n_test']}")
         for k, v in h["methods"].items():
             print(f"  {k:<18} n={v['n']:<4} median {v['median_position_m']:.3f} m / "
                   f"{v['median_rotation_deg']:.2f} deg  within {v['within']}")
