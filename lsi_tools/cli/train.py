@@ -29,6 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--val-fraction", type=float, default=0.15, help="share of training locations to validate on")
     p.add_argument("--val-min-gap", type=float, default=None,
                    help="metres between fit and validation locations (default: the split's --min-gap)")
+    p.add_argument("--val-region-size", type=float, default=None,
+                   help="size (m) of the validation regions (default: the split's region size)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=0, help="image-decoding workers for feature extraction")
     p.add_argument("--overwrite", action="store_true", help="replace an existing model file")
@@ -61,7 +63,8 @@ def run_train(args: argparse.Namespace) -> int:
         raise OutputExistsError(path)
     cfg = TrainConfig(model=ModelConfig(head=args.head), epochs=args.epochs, batch_size=args.batch_size,
                       lr=args.lr, beta=args.beta, views=args.views, val_fraction=args.val_fraction,
-                      val_min_gap=args.val_min_gap, seed=args.seed, workers=args.workers)
+                      val_min_gap=args.val_min_gap, val_region_size=args.val_region_size, seed=args.seed,
+                      workers=args.workers)
 
     def on_epoch(epoch: int, row: dict) -> None:  # type: ignore[type-arg]
         if not args.quiet and (epoch % 10 == 9 or epoch == cfg.epochs - 1):
