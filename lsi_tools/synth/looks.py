@@ -7,7 +7,9 @@ tell places (or directions along a corridor) apart. Here, drawn from the seed:
   6 m, each stretch one uniform colour (so large untextured walls remain, but they differ from wall to
   wall and from one side of a corridor to the other). The hues follow a wayfinding scheme: the ring
   corridor runs once round the colour circle (the hue says where on the ring one is), each room has a
-  hue of its own, and every stretch is a little off its place's hue;
+  hue of its own, and every stretch is a little off its place's hue. About two thirds of the stretches
+  carry a wallpaper (stripes, bands, checks, dots of their own period and second colour), which an
+  ImageNet backbone, being texture-minded, tells apart far better than shades of paint;
 - the floor is laid in zones (blocks of about 3 m x 2.5 m of corridor, one zone per room), each with its
   own colour and tile pattern; the ceiling tiles take a faint tint of the zone below;
 - posters come in several procedural families (blocks, stripes, rings, checks, dots, gradients).
@@ -25,6 +27,7 @@ import numpy as np
 DI = np.array([1, -1, 0, 0])
 DJ = np.array([0, 0, 1, -1])
 TURNED_DIR = np.array([1, 0, 3, 2])   # a face looking +x turns into one looking -x, and so on
+WALL_PATTERNS = ("plain", "vertical stripes", "horizontal bands", "diagonal stripes", "checks", "dots")
 
 
 def hsv_to_rgb(h: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -47,22 +50,23 @@ def _mirror_stairs(table: np.ndarray, stairs_east: np.ndarray) -> None:
     table[j, i] = table[ny - 1 - j, nx - 1 - i]
 
 
-def wall_colours(region: np.ndarray, hue: np.ndarray, rng: np.random.Generator, stairs_code: int,
-                 centre_i: float) -> np.ndarray:
-    """(NY, NX, 4, 3) colour of the face of each wall cell looking in direction d (see DI/DJ).
+def wall_looks(region: np.ndarray, hue: np.ndarray, rng: np.random.Generator, stairs_code: int,
+               centre_i: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Paint of the face of each wall cell looking in direction d (see DI/DJ): (NY, NX, 4, 3) colour,
+    (NY, NX, 4, 3) second colour, (NY, NX, 4) pattern code (WALL_PATTERNS) and (NY, NX, 4) period (m).
 
     ``hue`` (NY, NX) is the base hue of each free cell; a stretch of wall takes the mean base hue of the
-    cells it faces, a little off it (a random shift), and its own saturation and brightness.
+    cells it faces, a little off it (a random shift), its own saturation and brightness, and a pattern:
+    plain paint for about a third of the stretches, else a wallpaper in the second colour.
     """
     ny, nx = region.shape
     free = np.pad(region > 0, 1)
-    out = np.full((ny, nx, 4, 3), 0.7, dtype=np.float32)
     jj, ii = np.mgrid[0:ny, 0:nx]
     # A straight run of faces shares its line (the row for faces looking along y, else the column);
-    # along it, stretches of 4 to 12 cells (2 to 6 m) start at a per-line random offset.
+    # along it, stretches of 4 to 14 cells (2 to 7 m) start at a per-line random offset.
     n_lines = max(nx, ny)
-    length = rng.integers(4, 13, size=(4, n_lines))
-    offset = rng.integers(0, 12, size=(4, n_lines))
+    length = rng.integers(4, 15, size=(4, n_lines))
+    offset = rng.integers(0, 14, size=(4, n_lines))
     keys, cells = [], []
     for d in range(4):
         j, i = np.nonzero((region == 0) & free[1 + jj + DJ[d], 1 + ii + DI[d]])
@@ -71,19 +75,28 @@ def wall_colours(region: np.ndarray, hue: np.ndarray, rng: np.random.Generator, 
         keys.append((d * n_lines + line) * 1000 + seg)
         cells.append(np.stack([j, i, np.full(len(j), d)]))
     uniq, inv = np.unique(np.concatenate(keys), return_inverse=True)
-    inv = inv.ravel()
+    inv, n = inv.ravel(), len(uniq)
     fj, fi, fd = np.concatenate(cells, axis=1)
     # Mean of the faced cells' hues on the colour circle (hues wrap around at 1).
     ang = 2 * np.pi * hue[fj + DJ[fd], fi + DI[fd]]
-    seg_ang = np.arctan2(np.bincount(inv, np.sin(ang)), np.bincount(inv, np.cos(ang)))
-    seg_hue = seg_ang / (2 * np.pi) + rng.normal(0.0, 0.035, len(uniq))
-    pal = hsv_to_rgb(seg_hue, rng.uniform(0.2, 0.6, len(uniq)), rng.uniform(0.5, 0.92, len(uniq)))
-    out[fj, fi, fd] = pal[inv]
+    seg_hue = (np.arctan2(np.bincount(inv, np.sin(ang)), np.bincount(inv, np.cos(ang))) / (2 * np.pi)
+               + rng.normal(0.0, 0.035, n))
+    val = rng.uniform(0.5, 0.92, n)
+    pal = hsv_to_rgb(seg_hue, rng.uniform(0.25, 0.65, n), val)
+    other = np.where(rng.uniform(size=n) < 0.3, seg_hue + 0.5, seg_hue + rng.normal(0, 0.05, n))
+    pal2 = hsv_to_rgb(other, rng.uniform(0.2, 0.8, n), np.clip(val + rng.choice([-0.35, 0.3], n), 0.15, 1.0))
+    pat = np.where(rng.uniform(size=n) < 0.35, 0, rng.integers(1, len(WALL_PATTERNS), n)).astype(np.int8)
+    period = rng.uniform(0.15, 0.6, n).astype(np.float32)
+    tables: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (
+        np.full((ny, nx, 4, 3), 0.7, np.float32), np.full((ny, nx, 4, 3), 0.7, np.float32),
+        np.zeros((ny, nx, 4), np.int8), np.ones((ny, nx, 4), np.float32))
     # Stairwell faces: those looking into a stairwell cell; the east twin copies the west, turned.
     east = (region[fj + DJ[fd], fi + DI[fd]] == stairs_code) & (fi + DI[fd] > centre_i)
-    fj, fi, fd = fj[east], fi[east], fd[east]
-    out[fj, fi, fd] = out[ny - 1 - fj, nx - 1 - fi, TURNED_DIR[fd]]
-    return out
+    values_of: tuple[np.ndarray, ...] = (pal, pal2, pat, period)
+    for table, values in zip(tables, values_of, strict=True):
+        table[fj, fi, fd] = values[inv]
+        table[fj[east], fi[east], fd[east]] = table[ny - 1 - fj[east], nx - 1 - fi[east], TURNED_DIR[fd[east]]]
+    return tables
 
 
 def floor_zones(region: np.ndarray, rng: np.random.Generator, stairs_code: int, centre_i: float

@@ -9,6 +9,8 @@ the ambiguity real buildings have.
 
 Every triangle carries a material, a base colour and a texture frame (origin, u and v axes scaled so that
 ``((p - o) . u, (p - o) . v)`` runs over [0, 1] across a poster or door): the renderer shades from these.
+Walls and floors are painted from per-cell tables instead (``looks``: stretches of paint and wallpaper, floor
+zones), because one merged wall box spans many metres and should not be one colour.
 """
 
 from __future__ import annotations
@@ -66,6 +68,9 @@ class Scene:
     posters: np.ndarray      # (P, TH, TW, 3) float32 poster images
     region: np.ndarray       # (NY, NX) int8 region code per grid cell (0 = wall)
     wall_rgb: np.ndarray     # (NY, NX, 4, 3) colour of each wall cell's face looking +x, -x, +y, -y
+    wall_rgb2: np.ndarray    # (NY, NX, 4, 3) second colour of its wallpaper
+    wall_pat: np.ndarray     # (NY, NX, 4) int8 wallpaper code (looks.WALL_PATTERNS; 0 = plain)
+    wall_period: np.ndarray  # (NY, NX, 4) float32 wallpaper period, metres
     floor_rgb: np.ndarray    # (NY, NX, 3) floor colour per cell (by zone)
     floor_pat: np.ndarray    # (NY, NX) int8 tile pattern code per cell (by zone)
 
@@ -271,7 +276,7 @@ def build_scene(seed: int) -> Scene:
     o, u, v = (np.array([a[k] for a in parts.attrs], dtype=np.float64)[rep] for k in (3, 4, 5))
     normals = np.asarray(mesh.face_normals, dtype=np.float64)
     centre_i = (CENTRE[0] - X0) / CELL
-    wall_rgb = looks.wall_colours(grid, _base_hue(grid, rng), rng, STAIRS, centre_i)
+    walls = looks.wall_looks(grid, _base_hue(grid, rng), rng, STAIRS, centre_i)
     floor_rgb, floor_pat = looks.floor_zones(grid, rng, STAIRS, centre_i)
     return Scene(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces), normals, mat, rgb, tex,
-                 o, u, v, looks.poster_images(n_tex[0], rng), grid, wall_rgb, floor_rgb, floor_pat)
+                 o, u, v, looks.poster_images(n_tex[0], rng), grid, *walls, floor_rgb, floor_pat)
