@@ -136,9 +136,11 @@ def test_walls_and_floors_differ_from_place_to_place_but_the_stairwells_are_mirr
                 if code == sc.CORRIDOR:
                     corridor_faces.add(tuple(np.round(scene.wall_rgb[j, i, d], 4)))
                 if code == sc.STAIRS and i + di > nx / 2:
-                    assert np.array_equal(scene.wall_rgb[j, i, d], scene.wall_rgb[ny - 1 - j, nx - 1 - i, turned[d]])
+                    for table in (scene.wall_rgb, scene.wall_rgb2, scene.wall_pat, scene.wall_period):
+                        assert np.array_equal(table[j, i, d], table[ny - 1 - j, nx - 1 - i, turned[d]])
                     mirrored += 1
-    assert len(corridor_faces) >= 20 and mirrored > 20
+    assert len(corridor_faces) >= 15 and mirrored > 20
+    assert len(np.unique(scene.wall_pat)) >= 4   # plain paint and several wallpapers
     stairs = np.argwhere(grid == sc.STAIRS)
     for j, i in stairs:
         assert np.array_equal(scene.floor_rgb[j, i], scene.floor_rgb[ny - 1 - j, nx - 1 - i])

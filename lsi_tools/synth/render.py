@@ -103,15 +103,29 @@ class Renderer:
         return j, i
 
     def _walls(self, col: np.ndarray, sel: np.ndarray, f: np.ndarray, p: np.ndarray) -> None:
-        """Colour of the wall cell behind each hit, for the direction its face looks in."""
+        """Paint of the wall cell behind each hit, for the direction its face looks in.
+
+        Wallpapers are functions of the height and of r, the offset from CENTRE along the wall towards
+        the viewer's right (facing the wall): r is unchanged by the half turn between the stairwells.
+        """
+        s = self.scene
         n = self._normals[f[sel]]
         vertical = np.abs(n[:, 2]) < 0.5
         idx = np.flatnonzero(sel)[vertical]
         n = n[vertical]
-        j, i = self._cells(p[idx, :2] - 0.25 * n[:, :2])   # a quarter cell behind the face: its wall cell
+        q = p[idx]
+        j, i = self._cells(q[:, :2] - 0.25 * n[:, :2])   # a quarter cell behind the face: its wall cell
         along_x = np.abs(n[:, 0]) > np.abs(n[:, 1])
         d = np.where(along_x, np.where(n[:, 0] > 0, 0, 1), np.where(n[:, 1] > 0, 2, 3))
-        col[idx] = self.scene.wall_rgb[j, i, d]
+        r = np.where(along_x, q[:, 1] - sc.CENTRE[1], q[:, 0] - sc.CENTRE[0]) * np.array([1, -1, -1, 1])[d]
+        z = q[:, 2]
+        pat = s.wall_pat[j, i, d]
+        k = 2 * np.pi / s.wall_period[j, i, d]
+        fr, fz = (r / s.wall_period[j, i, d]) % 1.0 - 0.5, (z / s.wall_period[j, i, d]) % 1.0 - 0.5
+        mark = np.select([pat == 1, pat == 2, pat == 3, pat == 4, pat == 5],
+                         [np.cos(k * r) > 0, np.cos(k * z) > 0, np.cos(k * (r + z) * 0.7071) > 0,
+                          np.cos(k * r) * np.cos(k * z) > 0, fr * fr + fz * fz < 0.09], False)
+        col[idx] = np.where(mark[:, None], s.wall_rgb2[j, i, d], s.wall_rgb[j, i, d])
 
     def _floor(self, col: np.ndarray, sel: np.ndarray, p: np.ndarray) -> None:
         """Zone colour times the zone's tile pattern. Patterns are even functions of the offset from
