@@ -21,9 +21,10 @@ TRAIN_SPLIT = "spatial-2m"  # the regressor is trained and tested where test is 
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="synth -> convert -> split -> validate -> report, from nothing",
+    p = sub.add_parser("demo", help="synth -> convert -> split -> validate -> train -> report, from nothing",
                        description="Render a small synthetic TUM-LSI-style capture into DIR, convert it, make "
-                       "the official and a spatial split, and validate both with HTML reports.")
+                       "the official and a spatial split, validate both with HTML reports, and train and evaluate "
+                       "the reference regressor on the spatial split (with the [torch] extra).")
     p.add_argument("dir", metavar="DIR", type=Path, nargs="?", default=Path("demo"),
                    help="working folder (default: ./demo)")
     add_capture_options(p)
