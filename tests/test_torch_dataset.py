@@ -177,3 +177,13 @@ def test_split_naming_unknown_images_is_an_error(tmp_path):
         t.schema.metadata), path)
     with pytest.raises(LsiError, match="does not have"):
         PoseDataset(root, "s", "train")
+
+
+def test_unknown_or_empty_selection_is_an_error(tmp_path):
+    root = image_dataset(tmp_path, LABELS, h=48, w=64)
+    with pytest.raises(LsiError, match="has no 'tset' images"):
+        PoseDataset(root, "s", "tset")  # a typo must not give an empty dataset
+    with pytest.raises(LsiError, match="has no 'val' images"):
+        PoseDataset(root, "s", "val")  # lsi split writes train/test/buffer
+    with pytest.raises(LsiError, match="no images left"):
+        PoseDataset(root, "s", "train", ids=["not-an-id"])

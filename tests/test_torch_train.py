@@ -103,6 +103,19 @@ def test_train_then_evaluate_beats_mean_pose(tmp_path):
     assert sec["id"] == "regressor" and len(sec["tables"][0]["rows"]) == 4
     with pytest.raises(LsiError, match="trained on split"):
         evaluate(root, "other", path, backbone=ColourBackbone)
+    # The same split name made again with other labels: its test set now holds training images.
+    ds = read_dataset(root)
+    ids = ds.frames.column("image_id").to_pylist()
+    from lsi_tools.io import write_split
+
+    write_split(root, "s", ids, ["test" if i % 5 == 3 else "train" for i in range(50)], {"mode": "hand"},
+                overwrite=True, frames=ds.frames)
+    with pytest.raises(LsiError, match="were training images of this model"):
+        evaluate(root, "s", path, backbone=ColourBackbone)
+    assert set(res.meta["train_image_ids"]) == {ids[i] for i in range(50) if i % 5 != 2}
+    other = image_dataset(tmp_path / "other", labels_every_fifth(20), h=40, w=40, spacing=0.2)
+    with pytest.raises(LsiError, match="trained on another dataset"):
+        evaluate(other, "s", path, backbone=ColourBackbone)
 
 
 def test_cli_train_and_evaluate_with_the_real_backbone(tmp_path, capsys):

@@ -77,8 +77,12 @@ def run_train(args: argparse.Namespace) -> int:
     m = result.meta
     if not args.quiet:
         out.print(f"wrote {path}")
-        out.print(f"  fit {m['n_fit']} / validation {m['n_val']} images; best epoch {m['best_epoch'] + 1}: "
-                  f"median {m['val']['median_position_m']:.3f} m / {m['val']['median_rotation_deg']:.2f} deg")
+        unused = len(m["train_image_ids"]) - m["n_fit"] - m["n_val"]
+        out.print(f"  fit {m['n_fit']} / validation {m['n_val']} images"
+                  + (f" ({unused} training images in the gap between them, unused)" if unused else "")
+                  + f"; best epoch {m['best_epoch'] + 1} of {m['config']['epochs']} (best_epoch {m['best_epoch']} "
+                  f"in the JSON, counted from 0): median {m['val']['median_position_m']:.3f} m / "
+                  f"{m['val']['median_rotation_deg']:.2f} deg")
         s = m["seconds"]
         out.print(f"  features {s['features']:.1f} s, training {s['training']:.1f} s")
     return 0

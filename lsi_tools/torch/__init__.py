@@ -22,7 +22,7 @@ try:
 except ImportError as _e:  # pragma: no cover - exercised only without the extra
     raise MissingExtraError(_e.name or "torch", "torch") from None
 
-from lsi_tools.torch.dataset import PoseDataset, pose_stats  # noqa: E402
+from lsi_tools.torch.dataset import PoseDataset, mean_image, pose_stats  # noqa: E402
 from lsi_tools.torch.transforms import posenet_test, posenet_train  # noqa: E402
 
-__all__ = ["PoseDataset", "pose_stats", "posenet_test", "posenet_train"]
+__all__ = ["PoseDataset", "mean_image", "pose_stats", "posenet_test", "posenet_train"]

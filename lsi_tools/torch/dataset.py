@@ -76,7 +76,8 @@ def intrinsics_matrices(models: Sequence[str | None], params: Sequence[Sequence[
 
 
 class PoseDataset(torch.utils.data.Dataset):
-    """Images and poses of ``split`` (a label or labels: 'train', 'test', 'val') of split ``split_name``.
+    """Images and poses of ``split`` (a label or labels: 'train', 'test', 'val', 'buffer') of split
+    ``split_name``. A label the split file does not use is an error, and so is an empty selection.
 
     ``decode_size``: shorter side the transforms will resize to; large JPEGs are decoded at the coarsest
     reduced scale that still covers it (None decodes full size). ``upright`` applies each frame's
@@ -94,11 +95,18 @@ class PoseDataset(torch.utils.data.Dataset):
         split_table, self.split_info = read_split(self.root, split_name)
         self.split_name = split_name
         self.parts = (split,) if isinstance(split, str) else tuple(split)
+        used = set(split_table.column("split").to_pylist())
+        unknown = [p for p in self.parts if p not in used]
+        if unknown:
+            raise LsiError(f"split {split_name!r} has no {', '.join(map(repr, unknown))} images "
+                           f"(its labels: {', '.join(sorted(used))})")
         self.stats = pose_stats(ds.frames, split_table)
         rows = select_split(ds.frames, split_table, self.parts)
         if ids is not None:
             wanted = pc.is_in(ds.frames.column("image_id").take(pa.array(rows)), value_set=pa.array(list(ids)))
             rows = rows[wanted.to_numpy(zero_copy_only=False)]
+        if len(rows) == 0:
+            raise LsiError(f"split {split_name!r}: no images left for {', '.join(self.parts)} with the given ids")
         self._init_rows(ds.frames.take(pa.array(rows, pa.int64())))
         self.transform, self.target_transform = transform, target_transform
         self.decode_size, self.upright, self.use_cache = decode_size, upright, use_cache

@@ -54,6 +54,24 @@ def _baselines(frames: pa.Table, rows_tr: np.ndarray, rows_te: np.ndarray
     return {"pose oracle": (q[src], t[src], o >= 0), "mean pose": (mq, mt, ok)}
 
 
+def _check_model_images(model_path: str | Path, meta: dict[str, Any], frames: pa.Table, rows_te: np.ndarray) -> None:
+    """The split's name is not enough: a split made again, or another dataset, can put training images in test."""
+    seen = meta.get("train_image_ids")
+    if seen is None:
+        raise LsiError(f"{model_path}: this model does not record its training images; train it again")
+    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
+    test = set(ids[rows_te].tolist())
+    leaked = [i for i in seen if i in test]
+    if leaked:
+        raise LsiError(f"{model_path}: {len(leaked)} of the split's test images were training images of this "
+                       f"model (e.g. {leaked[0]!r}): the split changed since training; train again on it")
+    known = set(ids.tolist())
+    missing = sum(1 for i in seen if i not in known)
+    if missing:
+        raise LsiError(f"{model_path}: {missing} of its {len(seen)} training images are not in this dataset: "
+                       "it was trained on another dataset")
+
+
 def evaluate(root: str | Path, split_name: str, model_path: str | Path,
              backbone: Callable[[], torch.nn.Module] = load_backbone, workers: int = 0,
              on_image: Callable[[int], None] | None = None) -> dict[str, Any]:
@@ -73,6 +91,7 @@ def evaluate(root: str | Path, split_name: str, model_path: str | Path,
     rows_te = select_split(frames, split_table, ["test"])
     if len(rows_te) == 0:
         raise LsiError(f"split {split_name!r} has no test images")
+    _check_model_images(model_path, meta, frames, rows_te)
     common = (cfg.size, cfg.crop, cfg.seed, backbone, workers, on_image)
     _, f_te = cached_features(root, split_name, ["test"], 1, *common)
     _, f_tr = cached_features(root, split_name, ["train"], cfg.views, *common)

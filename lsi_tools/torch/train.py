@@ -203,7 +203,9 @@ def train_regressor(root: str | Path, split_name: str, cfg: TrainConfig = TrainC
     q_all, t_all = pose_arrays(ds.frames.take(pa.array(rows)))  # same order as ids (frames order)
     model, hist = fit(feats[fi], q_all[fi], t_all[fi], feats[vi, 0], q_all[vi], t_all[vi], stats, cfg, on_epoch)
     t2 = time.perf_counter()
+    # Every image the model saw (fit and validation): evaluate refuses a test set that shares any of them.
     meta = {"format": MODEL_FORMAT, "backbone": BACKBONE, "split": split_name, "config": cfg.to_dict(),
+            "train_image_ids": [str(i) for i in ids.tolist()],
             "stats": stats, "n_fit": int(len(fi)), "n_val": int(len(vi)), "val_min_gap_m": gap,
             "val_region_size_m": region, **hist,
             "seconds": {"features": t1 - t0, "training": t2 - t1, "total": t2 - t0}}
