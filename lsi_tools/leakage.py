@@ -233,8 +233,8 @@ def make_verdict(n_dup: int, n_test: int, loc_test_to_train_m: np.ndarray, train
     med = float(np.median(loc_test_to_train_m))
     interleaved = train_spacing_m is not None and med < INTERLEAVED * train_spacing_m
     base = (f"pose oracle (same camera at the nearest training location, no images) reaches median "
-            f"{oracle['median_position_m']:.2f} m / {oracle['median_rotation_deg']:.2f} deg: a regressor must "
-            "beat it to show more than retrieval")
+            f"{oracle['median_position_m']:.2f} m / {oracle['median_rotation_deg']:.2f} deg, from the training "
+            "poses alone: a regressor that does not beat it has learnt no more than where training cameras stood")
     gap = (f"median test-to-train location distance {med:.2f} m vs training spacing "
            f"{train_spacing_m:.2f} m" if train_spacing_m is not None else f"median test-to-train {med:.2f} m")
     if n_dup:

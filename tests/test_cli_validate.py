@@ -160,3 +160,15 @@ def test_every_command_has_working_help(capsys):
             main([*prefix, "--help"])
         assert e.value.code == 0, prefix
         assert "usage: lsi" in capsys.readouterr().out
+
+
+def test_quiet_prints_only_errors(tmp_path, capsys):
+    io.write_dataset(tmp_path / "ds", grid_frames(), minimal_manifest())
+    assert main(["validate", str(tmp_path / "ds"), "-q"]) == 0
+    cap = capsys.readouterr()
+    assert cap.out == "" and cap.err == ""  # the poses-only info line is not an error
+    q = np.tile([1.0, 0, 0, 0], (3, 1))
+    q[1] = [0.5, 0, 0, 0]
+    assert main(["validate", str(broken_dataset(tmp_path, with_poses(q=q))), "--quiet"]) == 1
+    cap = capsys.readouterr()
+    assert "non-unit quaternion" in cap.err and cap.out == ""

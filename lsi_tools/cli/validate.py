@@ -19,6 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--html", metavar="FILE", type=Path,
                    help="write the report as one self-contained HTML page with plots (needs matplotlib)")
     p.add_argument("--overwrite", action="store_true", help="replace existing report files")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
 
@@ -32,13 +33,16 @@ def run(args: argparse.Namespace) -> int:
     report = validate_dataset(args.out, split=args.split)
     style = {"error": "red", "warning": "yellow", "info": "cyan"}
     for f in report.findings:
-        err.print(f"[{style[f.level]}]{f.level}[/]: {escape(f.message)}")
+        if f.level == "error" or not args.quiet:
+            err.print(f"[{style[f.level]}]{f.level}[/]: {escape(f.message)}")
     if args.json or args.html:
         doc = build_document(report, figures=args.html is not None or _have_matplotlib())
         write_report(doc, json_path=args.json, html_path=args.html, overwrite=args.overwrite)
     n_err = len(report.errors)
     n_warn = sum(f.level == "warning" for f in report.findings)
     verdict = "FAILED" if n_err else "ok"
+    if args.quiet:
+        return 1 if n_err else 0
     out.print(f"{escape(str(args.out))}: {verdict} ({n_err} error(s), {n_warn} warning(s))")
     for path in (args.json, args.html):
         if path is not None:
