@@ -27,14 +27,12 @@ The whole DEST is written to a temporary sibling and renamed into place; nothing
 from __future__ import annotations
 
 import os
-import shutil
-import uuid
 from pathlib import Path
 
 import numpy as np
 
-from lsi_tools.errors import LsiError, OutputExistsError
-from lsi_tools.io import Dataset, read_split
+from lsi_tools.errors import LsiError
+from lsi_tools.io import Dataset, atomic_dir, read_split
 from lsi_tools.schema import column_array, pose_arrays
 
 FORMATS = ("posenet", "tum", "colmap", "kapture")
@@ -153,26 +151,11 @@ def export_dataset(ds: Dataset, fmt: str, dest: str | Path, split: str | None = 
     if fmt not in FORMATS:
         raise LsiError(f"unknown export format {fmt!r} (expected one of {', '.join(FORMATS)})")
     dest = Path(dest)
-    if (dest.exists() or dest.is_symlink()) and not overwrite:
-        raise OutputExistsError(dest)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.parent / f".{dest.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    try:
+    with atomic_dir(dest, overwrite) as tmp:
         if fmt == "posenet":
             rels = _posenet(ds, tmp, split)
         elif fmt == "tum":
             rels = _tum(ds, tmp, split)
         else:
             rels = _sfm(ds, tmp, split, fmt)
-        if dest.exists() or dest.is_symlink():
-            trash = dest.parent / f".{dest.name}.old-{uuid.uuid4().hex[:8]}"
-            os.replace(dest, trash)
-            os.replace(tmp, dest)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.replace(tmp, dest)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return [dest / r for r in rels]

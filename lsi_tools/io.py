@@ -19,7 +19,8 @@ import os
 import shutil
 import sys
 import uuid
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -90,6 +91,44 @@ def _replace_dir(tmp: Path, out: Path, overwrite: bool) -> None:
         os.replace(tmp, out)
 
 
+@contextmanager
+def atomic_file(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary sibling of ``path`` to write; it replaces ``path`` only when the block succeeds.
+
+    Callers decide about overwriting before they call (each has its own rule and message).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_sibling(path)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+@contextmanager
+def atomic_dir(out: str | Path, overwrite: bool = False) -> Iterator[Path]:
+    """Build a folder in a temporary sibling and rename it into place only when the block succeeds.
+
+    Refuses an existing ``out`` up front unless ``overwrite``; on any failure the temporary folder is removed
+    and ``out`` is left as it was. Every folder lsi writes (datasets, exports, captures) goes through here.
+    """
+    out = Path(out)
+    if (out.exists() or out.is_symlink()) and not overwrite:
+        raise OutputExistsError(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_sibling(out)
+    tmp.mkdir()
+    try:
+        yield tmp
+        _replace_dir(tmp, out, overwrite)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def _transfer_images(tmp: Path, images: ImageTransfer) -> None:
     if images.mode not in IMAGE_MODES:
         raise LsiError(f"unknown image mode {images.mode!r} (expected one of {', '.join(IMAGE_MODES)})")
@@ -151,18 +190,11 @@ def write_dataset(out: str | Path, frames: pa.Table, manifest: dict[str, Any], *
     problems += [f.message for f in check_manifest(manifest) if f.level == "error"]
     if problems:
         raise ValidationError(problems)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_sibling(out)
-    tmp.mkdir()
-    try:
+    with atomic_dir(out, overwrite) as tmp:
         if images is not None:
             _transfer_images(tmp, images)
         pq.write_table(frames, tmp / FRAMES, compression="zstd")
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=False) + "\n")
-        _replace_dir(tmp, out, overwrite)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return Dataset(out, manifest, frames)
 
 
@@ -204,14 +236,8 @@ def write_split(root: str | Path, name: str, image_ids: Sequence[str] | np.ndarr
         raise ValidationError([f"split {name!r}: {p}" for p in problems])
     meta = {"lsi_split": json.dumps({"name": name, **info}, sort_keys=False)}
     table = table.replace_schema_metadata(meta)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_sibling(path)
-    try:
+    with atomic_file(path) as tmp:
         pq.write_table(table, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 

@@ -31,8 +31,6 @@ import base64
 import html
 import io as _io
 import json
-import os
-import uuid
 from pathlib import Path
 from typing import Any
 
@@ -128,13 +126,10 @@ def check_target(path: str | Path, overwrite: bool) -> None:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
+    from lsi_tools.io import atomic_file
+
+    with atomic_file(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 # --------------------------------------------------------------------------- HTML

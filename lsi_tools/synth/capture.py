@@ -17,9 +17,6 @@ Everything is a function of (locations, image size, seed): the same call writes 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import uuid
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -28,9 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from lsi_tools import __version__
-from lsi_tools.errors import LsiError, MissingExtraError, OutputExistsError
+from lsi_tools.errors import LsiError, MissingExtraError
 from lsi_tools.geo import Georef
 from lsi_tools.geometry import Sim3, compose
+from lsi_tools.io import atomic_dir
 from lsi_tools.synth import writers as wr
 from lsi_tools.synth.path import drive, shot_times
 from lsi_tools.synth.render import Renderer
@@ -85,22 +83,8 @@ def synthesize(dest: str | Path, locations: int = 80, image_size: tuple[int, int
     dest = Path(dest)
     width, height = image_size
     _check(locations, width, height)
-    if (dest.exists() or dest.is_symlink()) and not overwrite:
-        raise OutputExistsError(dest)
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.parent / f".{dest.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    try:
+    with atomic_dir(dest, overwrite) as tmp:
         scan = _write_capture(tmp, locations, width, height, seed, on_location)
-        if dest.exists() or dest.is_symlink():
-            trash = dest.parent / f".{dest.name}.old-{uuid.uuid4().hex[:8]}"
-            os.replace(dest, trash)
-            os.replace(tmp, dest)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.replace(tmp, dest)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     return SynthResult(dest, scan, locations, locations * 6, (width, height))
 
 
@@ -140,7 +124,6 @@ def _write_capture(root: Path, n: int, width: int, height: int, seed: int,
     c = len(rig.cameras)
     q_cam, t_cam = compose(np.repeat(drv.q_world_from_rig, c, axis=0), np.repeat(drv.t_world_from_rig, c, axis=0),
                            np.tile(rig.q_rig_from_cam, (n, 1)), np.tile(rig.t_rig_from_cam, (n, 1)))
-    root.mkdir(parents=True)
     _render_all(root, scan, Renderer(build_scene(seed)), q_cam, t_cam, rig.params, width, height, c, on_location)
 
     loc = np.repeat(np.arange(n), c)

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import os
-import uuid
 import zlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -22,6 +20,7 @@ import numpy as np
 import torch
 
 from lsi_tools.errors import MissingExtraError
+from lsi_tools.io import atomic_file
 from lsi_tools.torch.prepare import CACHE
 from lsi_tools.torch.transforms import IMAGENET_MEAN, IMAGENET_STD, Compose, Resize, ToFloat
 
@@ -129,12 +128,5 @@ def cached_features(root: str | Path, split_name: str, parts: Sequence[str], vie
 
 
 def _save(path: Path, feats: dict[str, np.ndarray]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, ids=np.asarray(list(feats), dtype=str), feats=np.stack(list(feats.values())))
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_file(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, ids=np.asarray(list(feats), dtype=str), feats=np.stack(list(feats.values())))

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import uuid
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -20,7 +19,7 @@ import cv2
 import numpy as np
 
 from lsi_tools.errors import LsiError, SourceLayoutError
-from lsi_tools.io import FRAMES, read_dataset
+from lsi_tools.io import FRAMES, atomic_file, read_dataset
 
 CACHE = "cache"
 INDEX = "cache.json"
@@ -64,14 +63,8 @@ def _write_one(src: Path, dest: Path, size: int, turns: int, wh: tuple[int, int]
     ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise LsiError(f"{src}: OpenCV could not encode the cached PNG")
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.parent / f".{dest.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    try:
+    with atomic_file(dest) as tmp:
         tmp.write_bytes(buf.tobytes())
-        os.replace(tmp, dest)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return True
 
 

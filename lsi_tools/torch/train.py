@@ -10,9 +10,7 @@ Each epoch every training image contributes one of its cached views (crops) chos
 from __future__ import annotations
 
 import copy
-import os
 import time
-import uuid
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -23,7 +21,7 @@ import pyarrow as pa
 import torch
 
 from lsi_tools.errors import LsiError, OutputExistsError
-from lsi_tools.io import read_dataset, read_split
+from lsi_tools.io import atomic_file, read_dataset, read_split
 from lsi_tools.schema import pose_arrays
 from lsi_tools.torch.dataset import pose_stats, select_split
 from lsi_tools.torch.features import BACKBONE, cached_features, load_backbone
@@ -217,14 +215,8 @@ def save_model(path: str | Path, result: TrainResult, overwrite: bool = False) -
     path = Path(path)
     if path.exists() and not overwrite:
         raise OutputExistsError(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    try:
+    with atomic_file(path) as tmp:
         torch.save({"meta": result.meta, "state_dict": result.model.state_dict()}, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 
