@@ -176,31 +176,15 @@ def check_images(frames: pa.Table, manifest: dict[str, Any], root: Path) -> list
     vals = paths.to_numpy(zero_copy_only=False)
     w = frames.column("width").to_numpy(zero_copy_only=False).astype(float)
     h = frames.column("height").to_numpy(zero_copy_only=False).astype(float)
-    bad: dict[str, list[tuple[int, str]]] = {"outside": [], "missing": [], "unreadable": [], "size": []}
-    for r, p in enumerate(vals):  # file system work: one stat and one small read per image
-        if p is None:
-            continue
-        if _escapes(p):
-            bad["outside"].append((r, p))
-        elif not (root / p).is_file():
-            bad["missing"].append((r, p))
-        else:
-            try:
-                iw, ih = image_size(root / p)
-            except SourceLayoutError as e:
-                bad["unreadable"].append((r, f"{p}: {e.found or e.expected}"))
-                continue
-            if not (np.isnan(w[r]) or np.isnan(h[r])) and (iw, ih) != (w[r], h[r]):
-                bad["size"].append((r, f"{p} is {iw}x{ih}, frames.parquet says {w[r]:.0f}x{h[r]:.0f}"))
-    what = {"outside": ("image-path-outside", "image_path outside the dataset folder"),
-            "missing": ("missing-image", "image file missing"),
-            "unreadable": ("unreadable-image", "image header unreadable"),
-            "size": ("image-size-mismatch", "image size differs from width/height")}
-    out = []
-    for key, (code, text) in what.items():
-        if bad[key]:
-            rows = np.array([r for r, _ in bad[key]])
-            out.append(_rows_finding("error", code, text, rows, ids, [d for _, d in bad[key]]))
+    bad, sizes = _file_problems(vals, root)
+    bad["size"] = [(r, f"{vals[r]} is {iw}x{ih}, frames.parquet says {w[r]:.0f}x{h[r]:.0f}")
+                   for r, (iw, ih) in sizes.items()
+                   if not (np.isnan(w[r]) or np.isnan(h[r])) and (iw, ih) != (w[r], h[r])]
+    out = _file_findings(bad, ids, {
+        "outside": ("image-path-outside", "image_path outside the dataset folder"),
+        "missing": ("missing-image", "image file missing"),
+        "unreadable": ("unreadable-image", "image header unreadable"),
+        "size": ("image-size-mismatch", "image size differs from width/height")})
     if paths.null_count:
         out.append(Finding("warning", "some-without-image", f"{paths.null_count} frame(s) have no image_path"))
     return out
@@ -208,10 +192,21 @@ def check_images(frames: pa.Table, manifest: dict[str, Any], root: Path) -> list
 
 def check_depth(frames: pa.Table, root: Path) -> list[Finding]:
     """Depth maps named in depth_path must stay inside the folder, exist and have a readable header."""
-    vals = frames.column("depth_path").to_numpy(zero_copy_only=False)
-    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
+    bad, _ = _file_problems(frames.column("depth_path").to_numpy(zero_copy_only=False), root)
+    return _file_findings(bad, frames.column("image_id").to_numpy(zero_copy_only=False), {
+        "outside": ("depth-path-outside", "depth_path outside the dataset folder"),
+        "missing": ("missing-depth", "depth file missing"),
+        "unreadable": ("unreadable-depth", "depth header unreadable")})
+
+
+def _file_problems(vals: np.ndarray, root: Path) -> tuple[dict[str, list[tuple[int, str]]],
+                                                          dict[int, tuple[int, int]]]:
+    """Per row path (None skipped): outside / missing / unreadable problems, and the header size of the rest.
+
+    File system work: one stat and one small read per file."""
     bad: dict[str, list[tuple[int, str]]] = {"outside": [], "missing": [], "unreadable": []}
-    for r, p in enumerate(vals):  # one stat and one small read per depth map
+    sizes: dict[int, tuple[int, int]] = {}
+    for r, p in enumerate(vals):
         if p is None:
             continue
         if _escapes(p):
@@ -220,12 +215,15 @@ def check_depth(frames: pa.Table, root: Path) -> list[Finding]:
             bad["missing"].append((r, p))
         else:
             try:
-                image_size(root / p)
+                sizes[r] = image_size(root / p)
             except SourceLayoutError as e:
                 bad["unreadable"].append((r, f"{p}: {e.found or e.expected}"))
-    what = {"outside": ("depth-path-outside", "depth_path outside the dataset folder"),
-            "missing": ("missing-depth", "depth file missing"),
-            "unreadable": ("unreadable-depth", "depth header unreadable")}
+    return bad, sizes
+
+
+def _file_findings(bad: dict[str, list[tuple[int, str]]], ids: np.ndarray,
+                   what: dict[str, tuple[str, str]]) -> list[Finding]:
+    """One error finding per kind of problem that occurred, naming its rows."""
     return [_rows_finding("error", code, text, np.array([r for r, _ in bad[k]]), ids, [d for _, d in bad[k]])
             for k, (code, text) in what.items() if bad[k]]
 
