@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import pyarrow as pa
 
-from lsi_tools.errors import SourceLayoutError
+from lsi_tools.errors import LsiError, SourceLayoutError
 from lsi_tools.io import Dataset, ImageTransfer, write_dataset
 from lsi_tools.schema import build_frames
 
@@ -60,6 +60,23 @@ def inside_root(root: Path, rel: str, path: Path | str, line: int | str | None) 
     if cand != root_r and root_r not in cand.parents:
         raise SourceLayoutError(path, line, f"a path inside the source root {root}", repr(rel))
     return cand
+
+
+def scene_dirs(src: Path, requested: Sequence[str], known: Sequence[str], marker: str, what: str
+               ) -> list[tuple[str, Path]]:
+    """(scene, folder) pairs of a multi-scene release: SRC itself when it holds ``marker`` (one scene folder
+    given directly) and no scene was requested, else the requested scenes or every known one present."""
+    if not src.is_dir():
+        raise SourceLayoutError(src, None, f"a {what} folder", "no such folder")
+    if (src / marker).is_file() and not requested:
+        return [(src.name, src)]
+    wanted = tuple(requested) or tuple(s for s in known if (src / s).is_dir())
+    if not wanted:
+        raise SourceLayoutError(src, None, f"scene folders ({', '.join(known)})", "none")
+    missing = [s for s in wanted if not (src / s).is_dir()]
+    if missing:
+        raise LsiError(f"{src}: no folder for scene(s) {', '.join(missing)}")
+    return [(s, src / s) for s in dict.fromkeys(wanted)]
 
 
 def run_conversion(conv: Converter, out: str | Path, *, images: str = "link", overwrite: bool = False,

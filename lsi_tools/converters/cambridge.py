@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.converters._text import decode_lines, parse_number
-from lsi_tools.converters.base import FrameChunk, inside_root, option
-from lsi_tools.errors import LsiError, SourceLayoutError
+from lsi_tools.converters.base import FrameChunk, inside_root, option, scene_dirs
+from lsi_tools.errors import SourceLayoutError
 from lsi_tools.geometry import quat_canonical, quat_conjugate, quat_normalize
 from lsi_tools.imagesize import image_size
 
@@ -119,23 +119,9 @@ class Cambridge:
                                "normalising them", flag="--drop-faulty", default=False)
     _state: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
-    def _scene_dirs(self) -> list[tuple[str, Path]]:
-        src = Path(self.src)
-        if not src.is_dir():
-            raise SourceLayoutError(src, None, "a Cambridge Landmarks folder", "no such folder")
-        if (src / SPLIT_FILES["train"]).is_file() and not self.scenes:
-            return [(src.name, src)]
-        wanted = self.scenes or tuple(s for s in SCENES if (src / s).is_dir())
-        if not wanted:
-            raise SourceLayoutError(src, None, f"scene folders ({', '.join(SCENES)})", "none")
-        missing = [s for s in wanted if not (src / s).is_dir()]
-        if missing:
-            raise LsiError(f"{src}: no folder for scene(s) {', '.join(missing)}")
-        return [(s, src / s) for s in dict.fromkeys(wanted)]
-
     def frames(self) -> Iterator[FrameChunk]:
         self._state.update(notes=[], files={}, scenes=[], dropped=0, faulty=0, intrinsics={})
-        for scene, sdir in self._scene_dirs():
+        for scene, sdir in scene_dirs(Path(self.src), self.scenes, SCENES, SPLIT_FILES["train"], "Cambridge Landmarks"):
             yield self._scene_chunk(scene, sdir)
         if self._state["faulty"]:
             what = "dropped" if self.drop_faulty else "kept (quaternions normalised)"

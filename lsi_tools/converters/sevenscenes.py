@@ -36,8 +36,8 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.converters._text import decode_lines, matrix_files, read_all
-from lsi_tools.converters.base import FrameChunk, option
-from lsi_tools.errors import LsiError, SourceLayoutError
+from lsi_tools.converters.base import FrameChunk, option, scene_dirs
+from lsi_tools.errors import SourceLayoutError
 from lsi_tools.geometry import compose, invert, matrix_to_quat, orthonormalize
 
 SCENES = ("chess", "fire", "heads", "office", "pumpkin", "redkitchen", "stairs")
@@ -130,23 +130,9 @@ class SevenScenes:
                           default=525.0)
     _state: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
-    def _scene_dirs(self) -> list[tuple[str, Path]]:
-        src = Path(self.src)
-        if not src.is_dir():
-            raise SourceLayoutError(src, None, "a 7-Scenes folder", "no such folder")
-        if (src / SPLIT_FILES["train"]).is_file() and not self.scenes:
-            return [(src.name, src)]
-        wanted = self.scenes or tuple(s for s in SCENES if (src / s).is_dir())
-        if not wanted:
-            raise SourceLayoutError(src, None, f"scene folders ({', '.join(SCENES)})", "none")
-        missing = [s for s in wanted if not (src / s).is_dir()]
-        if missing:
-            raise LsiError(f"{src}: no folder for scene(s) {', '.join(missing)}")
-        return [(s, src / s) for s in dict.fromkeys(wanted)]
-
     def frames(self) -> Iterator[FrameChunk]:
         self._state.update(notes=[], files={}, deviation=(0.0, ""), scenes=[])
-        for scene, sdir in self._scene_dirs():
+        for scene, sdir in scene_dirs(Path(self.src), self.scenes, SCENES, SPLIT_FILES["train"], "7-Scenes"):
             yield self._scene_chunk(scene, sdir)
         dev, where = self._state["deviation"]
         level = "warning: " if dev > WARN_DEVIATION else ""
