@@ -28,13 +28,7 @@ def _slerp_unit(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
     sign = np.where(dot < 0, -1.0, 1.0)
     dot *= sign
     theta = np.arccos(np.minimum(dot, 1.0))
-    sin_t = np.sin(theta)
-    small = sin_t < 1e-9  # nearly identical rotations: the linear blend is exact to rounding
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = np.sin((1.0 - w) * theta) / sin_t
-        b = np.sin(w * theta) / sin_t
-    a[small] = 1.0 - w[small]
-    b[small] = w[small]
+    a, b = _slerp_weights(theta, np.sin(theta), w)
     b *= sign
     out = a[:, None] * q0 + b[:, None] * q1
     out /= np.sqrt(np.einsum("ij,ij->i", out, out))[:, None]
@@ -42,6 +36,17 @@ def _slerp_unit(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
     out[at0] = q0[at0]
     out[at1] = q1[at1]
     return quat_canonical(out)
+
+
+def _slerp_weights(theta: np.ndarray, sin_t: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weights of q0 and q1 at fraction w of an arc of angle theta (sin_t = sin(theta), given precomputed)."""
+    small = sin_t < 1e-9  # nearly identical rotations: the linear blend is exact to rounding
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.sin((1.0 - w) * theta) / sin_t
+        b = np.sin(w * theta) / sin_t
+    a[small] = 1.0 - w[small]
+    b[small] = w[small]
+    return a, b
 
 
 @dataclass(frozen=True)
@@ -126,13 +131,7 @@ def _interp_block(times: np.ndarray, table: np.ndarray, query: np.ndarray, max_g
     np.copyto(interval, np.where(at_sample, 0.0, span))
     if max_gap is not None:
         reason[(reason == OK) & ~at_sample & (span > max_gap)] = GAP_TOO_LONG
-    theta, sin_t = row[:, _TH], row[:, _SIN]
-    small = sin_t < 1e-9  # nearly identical rotations: the linear blend is exact to rounding
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = np.sin((1.0 - w) * theta) / sin_t
-        b = np.sin(w * theta) / sin_t
-    a[small] = 1.0 - w[small]
-    b[small] = w[small]
+    a, b = _slerp_weights(row[:, _TH], row[:, _SIN], w)
     np.multiply(row[:, _Q0], a[:, None], out=q_out)
     q_out += row[:, _Q1] * b[:, None]
     q_out /= np.sqrt(np.einsum("ij,ij->i", q_out, q_out))[:, None]
@@ -148,6 +147,3 @@ def _interp_block(times: np.ndarray, table: np.ndarray, query: np.ndarray, max_g
     q_out[bad] = np.nan
     c_out[bad] = np.nan
     interval[bad] = np.nan
-
-
-# --------------------------------------------------------------------------- similarity transforms
