@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _timing import best_of
 
 WORK = Path(__file__).resolve().parent / "_work"
 ROUNDS = 5
@@ -143,15 +144,6 @@ def check_against_kapture(ds, scene: str = "heads") -> float:
     _, t = pose_arrays(ds.frames)
     t = t[column_array(ds.frames, "scene") == scene]
     return float(np.abs(centre_k - t).max())
-
-
-def best_of(k: int, fn):
-    best, out = float("inf"), None
-    for _ in range(k):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def main() -> None:

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import bisect
 import math
-import time
 
 import numpy as np
+from _timing import best_of
 
 from lsi_tools.geometry import quat_normalize
 from lsi_tools.interpolate import interpolate_trajectory
@@ -44,16 +44,6 @@ def loop_interpolate(times, q, c, query):
         out_q.append(r)
         out_c.append([ca + w * (cb - ca) for ca, cb in zip(cl[i], cl[i + 1], strict=True)])
     return np.array(out_q), np.array(out_c)
-
-
-def best_of(k, fn):
-    """Fastest of k runs (the machine is shared; the minimum is the least disturbed run) and the result."""
-    best, out = float("inf"), None
-    for _ in range(k):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def main() -> None:

@@ -18,9 +18,10 @@ from __future__ import annotations
 import re
 import shutil
 import tempfile
-import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
+
+from _timing import best_of
 
 from lsi_tools.converters import run_conversion
 from lsi_tools.converters.navvis import NavvisIndoor
@@ -70,20 +71,11 @@ def lsi_convert(src: Path) -> int:
         return ds.frames.num_rows
 
 
-def best_of(fn, arg, runs: int = 3) -> tuple[float, int]:
-    best, res = float("inf"), 0
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        res = fn(arg)
-        best = min(best, time.perf_counter() - t0)
-    return best, res
-
-
 def main() -> None:
     files, poses = build_release(WORK)
     size = sum(p.stat().st_size for p in (WORK / "poses").iterdir()) / 1e6
-    t_base, n_base = best_of(stdlib_parse, WORK)
-    t_lsi, n_lsi = best_of(lsi_convert, WORK)
+    t_base, n_base = best_of(3, lambda: stdlib_parse(WORK))
+    t_lsi, n_lsi = best_of(3, lambda: lsi_convert(WORK))
     if n_base != n_lsi or n_lsi != poses:
         raise SystemExit(f"pose counts differ: stdlib {n_base}, lsi {n_lsi}, generated {poses}")
     print(f"release: {files} scan files, {poses} poses, {size:.1f} MB of XML")

@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import math
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+from _timing import best_of
 
 from lsi_tools import io, leakage, report
 from lsi_tools.geometry import rotation_error_deg
@@ -53,15 +53,6 @@ def make_frames():
         "dataset": ["bench"] * n, "scene": ["bench"] * n, "sequence": ["s"] * n,
         "location_id": [f"s/{i:05d}" for i in loc], "camera_id": [f"cam{k}" for k in cam],
         "world_from_cam_q": q, "world_from_cam_t": t, "is_ceiling": np.zeros(n, bool)})
-
-
-def best_of(k, fn):
-    best, out = float("inf"), None
-    for _ in range(k):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def loop_nearest(train_q, train_t, test_q, test_t, reach):

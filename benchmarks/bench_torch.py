@@ -23,6 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from _timing import best_of
 
 WORK = Path(__file__).resolve().parent / "_work" / "torch"
 BIG = (4592, 3448)
@@ -101,15 +102,6 @@ def dataset_pass(ds) -> torch.Tensor:  # type: ignore[no-untyped-def]
     return out
 
 
-def best_of(k: int, fn) -> float:  # type: ignore[no-untyped-def]
-    best = float("inf")
-    for _ in range(k):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def bench_decoding(n: int, content: str) -> dict:
     from lsi_tools.torch import PoseDataset, posenet_test
 
@@ -120,8 +112,8 @@ def bench_decoding(n: int, content: str) -> dict:
     paths = [root / p for p in ds.image_paths]
     a, b = dataset_pass(ds), pil_baseline(paths)
     assert a.shape == b.shape == (3, 224, 224)
-    t_ds = best_of(3, lambda: dataset_pass(ds))
-    t_pil = best_of(3, lambda: pil_baseline(paths))
+    t_ds, _ = best_of(3, lambda: dataset_pass(ds))
+    t_pil, _ = best_of(3, lambda: pil_baseline(paths))
     mb = float(np.mean([p.stat().st_size for p in paths]) / 1e6)
     return {"images": n, "content": content, "mean_file_mb": mb, "image_size": list(BIG),
             "dataset_img_per_s_per_core": n / t_ds,
