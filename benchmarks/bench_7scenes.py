@@ -110,8 +110,8 @@ def read_bytes(paths: list[str]) -> int:
 
 
 def run_lsi():
-    from lsi_tools.converters import run_conversion
-    from lsi_tools.converters.sevenscenes import SevenScenes
+    from lsi_tools.ingest import run_conversion
+    from lsi_tools.ingest.sevenscenes import SevenScenes
 
     return run_conversion(SevenScenes(TREE), WORK / "lsi_out", images="none", overwrite=True, command="bench")
 
@@ -131,8 +131,8 @@ def run_kapture() -> None:
 
 def check_against_kapture(ds, scene: str = "heads") -> float:
     """Max |centre difference| between lsi and kapture (kapture stores cam_from_world: centre = -R^T t)."""
-    from lsi_tools.geometry import quat_normalize, quat_rotate
-    from lsi_tools.schema import column_array, pose_arrays
+    from lsi_tools.core.geometry import quat_normalize, quat_rotate
+    from lsi_tools.core.schema import column_array, pose_arrays
 
     rows = []
     for line in (WORK / "kapture_out" / scene / "sensors" / "trajectories.txt").read_text().splitlines():

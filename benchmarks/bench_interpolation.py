@@ -14,8 +14,8 @@ import math
 import numpy as np
 from _timing import best_of
 
-from lsi_tools.geometry import quat_normalize
-from lsi_tools.interpolate import interpolate_trajectory
+from lsi_tools.core.geometry import quat_normalize
+from lsi_tools.core.interpolate import interpolate_trajectory
 
 
 def loop_interpolate(times, q, c, query):

@@ -23,8 +23,8 @@ from pathlib import Path
 
 from _timing import best_of
 
-from lsi_tools.converters import run_conversion
-from lsi_tools.converters.navvis import NavvisIndoor
+from lsi_tools.ingest import run_conversion
+from lsi_tools.ingest.navvis import NavvisIndoor
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "navvis-indoor"
 WORK = Path(__file__).resolve().parent / "_work" / "navvis-full"

@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 from _timing import best_of
 
-from lsi_tools import io, leakage, report
-from lsi_tools.geometry import rotation_error_deg
-from lsi_tools.schema import build_frames, pose_arrays
-from lsi_tools.split import spatial_split
-from lsi_tools.validate import validate_dataset
+from lsi_tools.core import io
+from lsi_tools.core.geometry import rotation_error_deg
+from lsi_tools.core.schema import build_frames, pose_arrays
+from lsi_tools.split import leakage, spatial_split
+from lsi_tools.validate import report, validate_dataset
 
 N_LOC, N_CAM = 13_000, 5
 
@@ -42,7 +42,7 @@ def make_frames():
     yaw = heading[loc] + np.radians(72.0) * cam
     level = np.array([0.5, -0.5, 0.5, -0.5])  # cam z -> world x, cam y -> world -z (upright camera)
     rz = np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], 1)
-    from lsi_tools.geometry import quat_canonical, quat_multiply
+    from lsi_tools.core.geometry import quat_canonical, quat_multiply
 
     q = quat_canonical(quat_multiply(rz, np.tile(level, (len(yaw), 1))))
     t = np.stack([x[loc], y[loc], np.full(len(loc), 1.85)], 1) + 0.1 * np.stack(

@@ -83,8 +83,8 @@ def run_kapture(d: dict[str, object]) -> tuple[float, int, float]:
     import kapture
     from kapture.io.csv import trajectories_from_file
 
-    from lsi_tools.geometry import rotation_error_deg
-    from lsi_tools.interpolate import interpolate_trajectory
+    from lsi_tools.core.geometry import rotation_error_deg
+    from lsi_tools.core.interpolate import interpolate_trajectory
 
     t_us, q, c, shot_us = d["t_us"], d["q"], d["c"], d["shot_us"]
     m = int(SUBSET_S * RATE_HZ)

@@ -18,7 +18,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from lsi_tools.schema import build_frames, pose_arrays
+from lsi_tools.core.schema import build_frames, pose_arrays
 from lsi_tools.split import spatial_split
 
 

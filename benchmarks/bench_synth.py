@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from lsi_tools.cli import main
-from lsi_tools.geometry import compose
+from lsi_tools.core.geometry import compose
 from lsi_tools.synth import synthesize
 from lsi_tools.synth.path import drive
 from lsi_tools.synth.render import Renderer, camera_rays

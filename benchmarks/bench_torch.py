@@ -50,8 +50,8 @@ def photo_like(w: int, h: int, seed: int, content: str) -> np.ndarray:
 
 def big_dataset(n: int, content: str) -> Path:
     """A dataset folder of ``n`` 4592x3448 JPEGs, all 'train' in a split named 'bench' (made once)."""
-    from lsi_tools.io import ImageTransfer, write_dataset, write_split
-    from lsi_tools.schema import build_frames
+    from lsi_tools.core.io import ImageTransfer, write_dataset, write_split
+    from lsi_tools.core.schema import build_frames
 
     root = WORK / f"big-{content}-{n}"
     if (root / "splits" / "bench.parquet").is_file():
@@ -125,9 +125,9 @@ def synthetic_dataset(locations: int, min_gap: float = 1.0, region_size: float |
     """Synthetic capture -> NavVis conversion -> spatial split (min gap, region size), each made once.
     Returns the dataset folder and the spatial split's name."""
     from lsi_tools import split as sp
-    from lsi_tools.converters.base import run_conversion
-    from lsi_tools.converters.navvis import NavvisIndoor
-    from lsi_tools.io import read_dataset, write_split
+    from lsi_tools.core.io import read_dataset, write_split
+    from lsi_tools.ingest.base import run_conversion
+    from lsi_tools.ingest.navvis import NavvisIndoor
     from lsi_tools.synth.capture import synthesize
 
     cap, root = WORK / f"synth-{locations}", WORK / f"synth-{locations}-ds"

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from kit import write_png
 
 HEADER = "Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z W P Q R]\n\n"
 
@@ -27,13 +28,6 @@ def write_nvm(path: Path, cams: list[tuple[str, float, float]]) -> None:
     lines += [f"{n} {f!r} 1 0 0 0 0 0 0 {r!r} 0" for n, f, r in cams]
     lines += ["", "1", "0 0 0 255 255 255 1 0 0 0.5 0.5", "", "0", ""]
     path.write_text("\n".join(lines))
-
-
-def write_png(path: Path, w: int, h: int) -> None:
-    from PIL import Image
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    Image.new("RGB", (w, h)).save(path)
 
 
 TRAIN = [

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pyarrow as pa
 
-from lsi_tools.schema import build_frames
+from lsi_tools.core.schema import build_frames
 
 
 def grid_frames(n_loc: int = 4, cams: int = 2, spacing: float = 1.0, seq: str = "s1",

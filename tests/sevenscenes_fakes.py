@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from kit import png_bytes
 
 
 def c_exp(v: float, digits: int = 7) -> str:
@@ -45,29 +46,13 @@ def noisy_pose(r: np.ndarray, t: np.ndarray, eps: float = 1e-4) -> np.ndarray:
     return m
 
 
-def _png_bytes(mode: str) -> bytes:
-    """A black 640x480 PNG (RGB colour or 16-bit depth), made once per mode."""
-    if mode not in _PNG:
-        import io
-
-        from PIL import Image
-
-        buf = io.BytesIO()
-        Image.new(mode, (640, 480)).save(buf, format="PNG")
-        _PNG[mode] = buf.getvalue()
-    return _PNG[mode]
-
-
-_PNG: dict[str, bytes] = {}
-
-
 def write_frame(seq_dir: Path, k: int, mat: np.ndarray, color: bool = True, depth: bool = True) -> None:
     stem = seq_dir / f"frame-{k:06d}"
     write_pose(Path(f"{stem}.pose.txt"), mat)
     if color:
-        Path(f"{stem}.color.png").write_bytes(_png_bytes("RGB"))
+        Path(f"{stem}.color.png").write_bytes(png_bytes(640, 480))
     if depth:
-        Path(f"{stem}.depth.png").write_bytes(_png_bytes("I;16"))
+        Path(f"{stem}.depth.png").write_bytes(png_bytes(640, 480))
 
 
 def tiny_scene(root: Path, scene: str = "chess", train: tuple[int, ...] = (1,), test: tuple[int, ...] = (2,),

@@ -10,8 +10,8 @@ from cambridge_fakes import HEADER, TEST, TRAIN, tiny_scene, unit, write_list
 from scipy.spatial.transform import Rotation
 
 from lsi_tools.cli import main
-from lsi_tools.io import read_dataset
-from lsi_tools.schema import pose_arrays
+from lsi_tools.core.io import read_dataset
+from lsi_tools.core.schema import pose_arrays
 
 
 def convert(src: Path, out: Path, *extra: str) -> int:
@@ -101,11 +101,11 @@ OK_LINE = ("seq1/frame00009.png", (1.0, 2.0, 3.0), unit((1.0, 0.0, 0.0, 0.0)))
     ("header", "dataset_train.txt:1: expected the header line 'Visual Landmark Dataset V1', found 'Visual Landmark"),
     ("columns", "dataset_test.txt:5: expected 8 fields 'IMAGE X Y Z W P Q R', found 7 fields"),
     ("nan", "dataset_test.txt:4: expected a finite number for Y, found 'nan'"),
-    ("escape", "dataset_test.txt:4: expected a path inside the source root"),
+    ("escape", "dataset_test.txt:4: expected a relative path inside the source root"),
     ("duplicate", "dataset_test.txt:4: expected each image listed once, found seq1/frame00001.png, also at "
                   "dataset_train.txt:4"),
     ("nvm", "reconstruction.nvm:4: expected 11 fields"),
-    ("zero", "dataset_test.txt:4: expected a non-zero quaternion W P Q R, found 0 0 0 0"),
+    ("zero", "dataset_test.txt:4: expected a non-zero, finite quaternion W P Q R, found 0 0 0 0"),
     ("missing-list", "dataset_test.txt: expected the scene's pose list, found no such file"),
 ])
 def test_bad_input_exit_1_names_file_and_line(tmp_path, capsys, case, expect):

@@ -12,9 +12,9 @@ import pyarrow.parquet as pq
 import pytest
 from frames_factory import grid_frames, minimal_manifest
 
-from lsi_tools import io
 from lsi_tools.cli import main
-from lsi_tools.schema import schema_json
+from lsi_tools.core import io
+from lsi_tools.core.schema import schema_json
 
 
 def broken_dataset(tmp_path, frames: pa.Table, images_mode: str = "none"):

@@ -10,10 +10,10 @@ from cambridge_fakes import unit
 from scipy.spatial.transform import Rotation
 from sevenscenes_fakes import tiny_scene as sevenscenes_scene
 
-from lsi_tools import io
 from lsi_tools.cli import main
+from lsi_tools.core import io
+from lsi_tools.core.io import read_dataset
 from lsi_tools.export import export_dataset
-from lsi_tools.io import read_dataset
 
 
 def posenet_rows(path: Path) -> tuple[list[str], list[str], np.ndarray]:

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from lsi_tools import geometry as g
-from lsi_tools import interpolate as ip
+from lsi_tools.core import geometry as g
+from lsi_tools.core import interpolate as ip
 
 S = np.sqrt(0.5)
 RZ90 = np.array([[S, 0.0, 0.0, S]])  # 90 deg about z, written out by hand

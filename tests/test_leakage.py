@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lsi_tools import leakage as lk
+from lsi_tools.split import leakage as lk
 
 
 def yaw_q(deg: float) -> list[float]:

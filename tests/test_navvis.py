@@ -9,8 +9,8 @@ from navvis_fakes import tiny_release, write_georef, write_poses
 from scipy.spatial.transform import Rotation
 
 from lsi_tools.cli import main
-from lsi_tools.io import read_dataset
-from lsi_tools.schema import pose_arrays
+from lsi_tools.core.io import read_dataset
+from lsi_tools.core.schema import pose_arrays
 
 S = np.sqrt(0.5)
 SCAN = "2020-01-01_10.00.00"
@@ -152,13 +152,13 @@ def test_real_first_pose_independent_of_our_quaternion_code(tum, navvis_root):
     q, t = pose_arrays(tum.frames)
     np.testing.assert_allclose(t[0], r_root.apply(c_scan) + t_root, atol=1e-12)
     expect = (r_root * r_cam).as_matrix()
-    from lsi_tools.geometry import quat_to_matrix
+    from lsi_tools.core.geometry import quat_to_matrix
     np.testing.assert_allclose(quat_to_matrix(q[0])[0], expect, atol=1e-12)
 
 
 def test_real_official_split_reproduces_lists(tum, navvis_root, capsys):
     assert main(["split", str(tum.root), "--name", "official", "--mode", "official"]) == 0
-    from lsi_tools.io import read_split
+    from lsi_tools.core.io import read_split
     table, info = read_split(tum.root, "official")
     got = {s: sorted(i + ".jpg" for i, v in zip(table.column("image_id").to_pylist(),
                                                 table.column("split").to_pylist(), strict=True) if v == s)
@@ -197,7 +197,7 @@ def _tree_values(data: bytes):
 
 @pytest.mark.parametrize("variant", ["as-written", "comment", "entity", "attribute", "crlf"])
 def test_fast_and_tree_tiers_agree(tmp_path, variant):
-    from lsi_tools.converters import navvis_xml
+    from lsi_tools.ingest.readers import navvis_xml
 
     src = tiny_release(tmp_path / "src", n_loc=2)
     path = src / "poses" / f"{SCAN}_poses.xml"
@@ -218,7 +218,7 @@ def test_fast_and_tree_tiers_agree(tmp_path, variant):
 
 
 def test_real_release_takes_fast_tier_bit_exact(navvis_root):
-    from lsi_tools.converters import navvis_xml
+    from lsi_tools.ingest.readers import navvis_xml
 
     data = (navvis_root / "poses" / f"{TUM_LSI_SCAN}_poses.xml").read_bytes()
     fast = navvis_xml._fast_poses(data)

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from frames_factory import grid_frames, minimal_manifest
 
-from lsi_tools import io, report
 from lsi_tools.cli import main
-from lsi_tools.errors import LsiError
+from lsi_tools.core import io
+from lsi_tools.core.errors import LsiError
+from lsi_tools.validate import report
 
 pytest.importorskip("matplotlib")
 

@@ -6,12 +6,13 @@ import json
 
 import numpy as np
 import pytest
+from kit import Result, assert_refused
 from rig_fakes import S, camera, two_sample_capture, write_image_list, write_lsi_rig, write_tum
 
 from lsi_tools.cli import main
-from lsi_tools.geometry import rotation_error_deg
-from lsi_tools.io import read_dataset
-from lsi_tools.schema import column_array, pose_arrays
+from lsi_tools.core.geometry import rotation_error_deg
+from lsi_tools.core.io import read_dataset
+from lsi_tools.core.schema import column_array, pose_arrays
 
 
 def convert(paths, out, *extra) -> int:
@@ -152,11 +153,7 @@ def test_location_groups_follow_trajectory_time(tmp_path):
 
 # --------------------------------------------------------------------------- bad input: exit 1, file:line
 def _expect_error(capsys, rc, *needles):
-    assert rc == 1
-    err = capsys.readouterr().err
-    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
-    for n in needles:
-        assert n in err, err
+    assert_refused(Result(rc, "", capsys.readouterr().err), *needles)
 
 
 def test_unknown_camera_names_list_and_line(tmp_path, capsys):

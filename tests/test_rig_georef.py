@@ -9,10 +9,10 @@ from pyproj import Transformer
 from rig_fakes import S, camera, two_sample_capture, write_georef
 
 from lsi_tools.cli import main
-from lsi_tools.errors import SourceLayoutError
-from lsi_tools.georef_file import read_georef_file
-from lsi_tools.io import read_dataset
-from lsi_tools.schema import column_array
+from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.io import read_dataset
+from lsi_tools.core.schema import column_array
+from lsi_tools.ingest.readers.georef_file import read_georef_file
 
 UTM32 = "EPSG:32632"
 T0 = np.array([690000.0, 5330000.0, 500.0])

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from rig_fakes import S, camera, kalibr_cam, kalibr_camchain, write_lsi_rig, write_tum
 
-from lsi_tools.errors import SourceLayoutError
-from lsi_tools.rigfiles import read_rig
-from lsi_tools.trajectory import read_image_list, read_trajectory
+from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.ingest.readers.image_list import read_image_list
+from lsi_tools.ingest.readers.rigs import read_rig
+from lsi_tools.ingest.readers.trajectories import read_trajectory
 
 # Rz(90 deg) as a matrix; its transpose is Rz(-90 deg).
 RZ90 = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
@@ -252,7 +253,7 @@ def test_decimal_timestamps_are_exact_nanoseconds(tmp_path, sep):
 
 
 def test_fast_and_line_by_line_readers_agree(tmp_path):
-    from lsi_tools.trajectory import _fast_table, _slow_table
+    from lsi_tools.ingest.readers.text_table import _fast_table, _slow_table
 
     rng = np.random.default_rng(1)
     rows = [f"{100 + i * 0.005:.3f}\t{x!r}  {y!r} {z!r} 0 0 0 1 \r" for i, (x, y, z) in

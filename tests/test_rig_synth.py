@@ -7,7 +7,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from lsi_tools.cli import main
-from lsi_tools.geometry import position_error, rotation_error_deg
+from lsi_tools.core.geometry import position_error, rotation_error_deg
 
 pytest.importorskip("trimesh")
 pytest.importorskip("open3d")

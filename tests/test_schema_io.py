@@ -10,9 +10,9 @@ import pyarrow as pa
 import pytest
 from frames_factory import grid_frames, minimal_manifest
 
-from lsi_tools import io
-from lsi_tools.errors import OutputExistsError, ValidationError
-from lsi_tools.schema import FRAME_COLUMNS, frame_schema, pose_arrays, schema_json
+from lsi_tools.core import io
+from lsi_tools.core.errors import OutputExistsError, ValidationError
+from lsi_tools.core.schema import FRAME_COLUMNS, frame_schema, pose_arrays, schema_json
 
 REPO = Path(__file__).resolve().parents[1]
 

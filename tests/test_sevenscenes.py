@@ -11,8 +11,8 @@ import pytest
 from sevenscenes_fakes import noisy_pose, rot_z, tiny_scene, write_pose, write_split
 
 from lsi_tools.cli import main
-from lsi_tools.io import read_dataset
-from lsi_tools.schema import column_array, pose_arrays
+from lsi_tools.core.io import read_dataset
+from lsi_tools.core.schema import column_array, pose_arrays
 
 
 def convert(src: Path, out: Path, *extra: str) -> int:
@@ -193,7 +193,7 @@ def test_noisy_pose_fixture_nearest_rotation_is_exact():
 
 
 def test_read_all_reads_files_larger_than_one_chunk(tmp_path):
-    from lsi_tools.converters._text import read_all
+    from lsi_tools.ingest.readers.text import read_all
 
     big = bytes(range(256)) * 1000  # 256 kB, several os.read chunks
     (tmp_path / "big").write_bytes(big)

@@ -8,11 +8,11 @@ import pytest
 from conftest import TUM_LSI_SCAN
 from frames_factory import grid_frames, minimal_manifest
 
-from lsi_tools import io
 from lsi_tools import split as sp
 from lsi_tools.cli import main
-from lsi_tools.errors import LsiError
-from lsi_tools.schema import build_frames
+from lsi_tools.core import io
+from lsi_tools.core.errors import LsiError
+from lsi_tools.core.schema import build_frames
 
 
 def frames_at(centres: np.ndarray, cams: int = 2, ceiling_cam: int | None = None) -> pa.Table:

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from lsi_tools.cli import main
-from lsi_tools.errors import LsiError, OutputExistsError
+from lsi_tools.core.errors import LsiError, OutputExistsError
 from lsi_tools.synth import scene as sc
 from lsi_tools.synth import synthesize
 from lsi_tools.synth.path import drive
@@ -159,7 +159,7 @@ def test_two_corridor_views_far_apart_look_different(renderer):
 
 
 def test_rig_has_the_tum_lsi_geometry():
-    from lsi_tools.geometry import elevation_deg, quat_to_matrix, upright_quarter_turns
+    from lsi_tools.core.geometry import elevation_deg, quat_to_matrix, upright_quarter_turns
 
     rig = make_rig(320, 240)
     elev = elevation_deg(rig.q_rig_from_cam)

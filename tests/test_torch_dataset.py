@@ -10,7 +10,7 @@ cv2 = pytest.importorskip("cv2")
 
 from torch_fakes import image_dataset, position_image, smooth_image, write_rgb  # noqa: E402
 
-from lsi_tools.errors import LsiError, SourceLayoutError  # noqa: E402
+from lsi_tools.core.errors import LsiError, SourceLayoutError  # noqa: E402
 from lsi_tools.torch import PoseDataset, posenet_test, posenet_train  # noqa: E402
 from lsi_tools.torch.dataset import mean_image  # noqa: E402
 from lsi_tools.torch.decode import read_rgb, reduction_factor, resize_short, resized_shape  # noqa: E402

@@ -7,7 +7,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from lsi_tools.errors import LsiError, OutputExistsError  # noqa: E402
+from lsi_tools.core.errors import LsiError, OutputExistsError  # noqa: E402
 from lsi_tools.torch.evaluate import retrieve  # noqa: E402
 from lsi_tools.torch.model import ModelConfig, PoseLSTM, build_model, pose_loss  # noqa: E402
 from lsi_tools.torch.train import (  # noqa: E402

@@ -59,7 +59,7 @@ def test_missing_torch_names_the_extra():
     import sys
 
     code = ("import sys; sys.modules['torch'] = None\n"
-            "from lsi_tools.errors import MissingExtraError\n"
+            "from lsi_tools.core.errors import MissingExtraError\n"
             "try:\n    import lsi_tools.torch\nexcept MissingExtraError as e:\n    print(e)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "lsi-tools[torch]" in out and "'torch'" in out

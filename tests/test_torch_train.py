@@ -12,8 +12,8 @@ torch = pytest.importorskip("torch")
 from torch_fakes import image_dataset  # noqa: E402
 
 from lsi_tools.cli import main  # noqa: E402
-from lsi_tools.errors import LsiError  # noqa: E402
-from lsi_tools.io import read_dataset, read_split  # noqa: E402
+from lsi_tools.core.errors import LsiError  # noqa: E402
+from lsi_tools.core.io import read_dataset, read_split  # noqa: E402
 from lsi_tools.torch.evaluate import evaluate, report_section  # noqa: E402
 from lsi_tools.torch.features import cached_features, view_offsets  # noqa: E402
 from lsi_tools.torch.model import ModelConfig  # noqa: E402
@@ -106,7 +106,7 @@ def test_train_then_evaluate_beats_mean_pose(tmp_path):
     # The same split name made again with other labels: its test set now holds training images.
     ds = read_dataset(root)
     ids = ds.frames.column("image_id").to_pylist()
-    from lsi_tools.io import write_split
+    from lsi_tools.core.io import write_split
 
     write_split(root, "s", ids, ["test" if i % 5 == 3 else "train" for i in range(50)], {"mode": "hand"},
                 overwrite=True, frames=ds.frames)

@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import json
-import struct
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from frames_factory import grid_frames, minimal_manifest
+from kit import jpeg_bytes, png_bytes
 
-from lsi_tools import io
 from lsi_tools.cli import main
+from lsi_tools.core import io
 from lsi_tools.validate import validate_dataset
 
 
@@ -33,18 +33,6 @@ def codes(root, split=None) -> dict[str, str]:
 def set_col(t: pa.Table, name: str, values, typ=None) -> pa.Table:
     i = t.schema.get_field_index(name)
     return t.set_column(i, t.schema.field(i), pa.array(values, typ or t.schema.field(i).type))
-
-
-def png(w: int, h: int) -> bytes:
-    """The first bytes of a PNG file: signature, then an IHDR chunk holding width and height."""
-    return b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + b"IHDR" + struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
-
-
-def jpeg(w: int, h: int) -> bytes:
-    """SOI, an APP0 segment to skip, then a baseline SOF0 segment (precision, height, width, 1 component)."""
-    app0 = b"\xff\xe0" + struct.pack(">H", 6) + b"JFIF"
-    sof = b"\xff\xc0" + struct.pack(">HBHHB", 11, 8, h, w, 1) + b"\x01\x11\x00"
-    return b"\xff\xd8" + app0 + sof + b"\xff\xd9"
 
 
 def with_images(tmp_path, files: dict[str, bytes], size=(64, 48), **cols):
@@ -114,7 +102,7 @@ def test_unknown_column_is_a_warning(tmp_path):
 
 # --------------------------------------------------------------------------- images
 def test_good_images_pass(tmp_path):
-    root = with_images(tmp_path, {"images/a.png": png(64, 48), "images/b.jpg": jpeg(64, 48)})
+    root = with_images(tmp_path, {"images/a.png": png_bytes(64, 48), "images/b.jpg": jpeg_bytes(64, 48)})
     assert not validate_dataset(root).errors
 
 
@@ -123,7 +111,7 @@ def test_claimed_images_without_paths(tmp_path):
 
 
 def test_unreadable_image(tmp_path, capsys):
-    root = with_images(tmp_path, {"images/a.png": png(64, 48), "images/b.jpg": b"\xff\xd8\xff\xd9"})
+    root = with_images(tmp_path, {"images/a.png": png_bytes(64, 48), "images/b.jpg": b"\xff\xd8\xff\xd9"})
     assert main(["validate", str(root)]) == 1
     e = capsys.readouterr().err
     assert "image header unreadable" in e and "row 1 image_id 's1/00001-cam0' (images/b.jpg" in e
@@ -134,14 +122,14 @@ def test_text_file_as_image(tmp_path):
 
 
 def test_image_size_differs_from_table(tmp_path, capsys):
-    root = with_images(tmp_path, {"images/a.png": png(64, 48), "images/b.png": png(48, 64)})
+    root = with_images(tmp_path, {"images/a.png": png_bytes(64, 48), "images/b.png": png_bytes(48, 64)})
     assert main(["validate", str(root)]) == 1
     assert "images/b.png is 48x64, frames.parquet says 64x48" in capsys.readouterr().err
 
 
 def test_image_path_outside_folder(tmp_path):
-    (tmp_path / "secret.png").write_bytes(png(64, 48))
-    root = with_images(tmp_path, {"images/a.png": png(64, 48), "../secret.png": b""})
+    (tmp_path / "secret.png").write_bytes(png_bytes(64, 48))
+    root = with_images(tmp_path, {"images/a.png": png_bytes(64, 48), "../secret.png": b""})
     assert codes(root)["image-path-outside"] == "error"
 
 
@@ -207,7 +195,7 @@ def test_depth_files_checked(tmp_path):
     f = set_col(grid_frames(n, 1), "depth_path", ["depth/a.png", "depth/missing.png", "../outside.png"])
     root = write_raw(tmp_path, f)
     (root / "depth").mkdir()
-    (root / "depth" / "a.png").write_bytes(png(64, 48))
+    (root / "depth" / "a.png").write_bytes(png_bytes(64, 48))
     c = codes(root)
     assert c["missing-depth"] == "error" and c["depth-path-outside"] == "error"
     (root / "depth" / "missing.png").write_bytes(b"text, not a png")

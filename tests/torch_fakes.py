@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 from frames_factory import minimal_manifest
 
-from lsi_tools.io import ImageTransfer, write_dataset, write_split
-from lsi_tools.schema import build_frames
+from lsi_tools.core.io import ImageTransfer, write_dataset, write_split
+from lsi_tools.core.schema import build_frames
 
 
 def smooth_image(h: int, w: int, seed: int = 0) -> np.ndarray:

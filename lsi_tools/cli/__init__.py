@@ -16,7 +16,7 @@ from rich.markup import escape
 
 from lsi_tools import __version__
 from lsi_tools.cli._console import err
-from lsi_tools.errors import LsiError, UsageError, ValidationError
+from lsi_tools.core.errors import LsiError, UsageError, ValidationError
 
 COMMAND_MODULES: tuple[str, ...] = (
     "demo",

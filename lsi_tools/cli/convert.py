@@ -1,6 +1,6 @@
-"""``lsi convert FORMAT ...``: one sub-command per entry of ``lsi_tools.converters.REGISTRY``.
+"""``lsi convert FORMAT ...``: one sub-command per entry of ``lsi_tools.ingest.REGISTRY``.
 
-Options come from the converter dataclass's fields (declared with ``converters.base.option``).
+Options come from the converter dataclass's fields (declared with ``ingest.base.option``).
 """
 
 from __future__ import annotations
@@ -30,6 +30,8 @@ def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
             kw.update(action="store_true", default=f.default)
         elif f.default is dataclasses.MISSING:
             kw.update(required=True, type=meta.get("type") or Path)
+            if meta.get("choices"):
+                kw["choices"] = list(meta["choices"])
         else:
             kw.update(default=f.default, type=meta.get("type") or (type(f.default) if f.default is not None
                                                                      else str))
@@ -47,7 +49,7 @@ def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from lsi_tools.converters import REGISTRY
+    from lsi_tools.ingest import REGISTRY
 
     p = sub.add_parser("convert", help="convert a source dataset into an lsi dataset folder")
     fmt = p.add_subparsers(dest="format", required=True, metavar="FORMAT")
@@ -58,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lsi_tools.converters import REGISTRY, run_conversion
+    from lsi_tools.ingest import REGISTRY, run_conversion
 
     cls = REGISTRY[args.format]
     kwargs = {}

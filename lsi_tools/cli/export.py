@@ -20,8 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from lsi_tools.core.io import read_dataset
     from lsi_tools.export import export_dataset
-    from lsi_tools.io import read_dataset
 
     written = export_dataset(read_dataset(args.out), args.format, args.dest, split=args.split,
                              overwrite=args.overwrite)

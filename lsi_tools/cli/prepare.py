@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lsi_tools.io import read_dataset
+    from lsi_tools.core.io import read_dataset
     from lsi_tools.torch.prepare import prepare
 
     n = read_dataset(args.out).frames.num_rows

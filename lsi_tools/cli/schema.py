@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lsi_tools.schema import FRAME_COLUMNS, SCHEMA_VERSION, schema_json
+    from lsi_tools.core.schema import FRAME_COLUMNS, SCHEMA_VERSION, schema_json
 
     if args.json:
         sys.stdout.write(json.dumps(schema_json(), indent=2) + "\n")

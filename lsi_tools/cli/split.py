@@ -27,8 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from lsi_tools import split as sp
-    from lsi_tools.errors import LsiError, OutputExistsError, UsageError
-    from lsi_tools.io import read_dataset, split_path, write_split
+    from lsi_tools.core.errors import LsiError, OutputExistsError, UsageError
+    from lsi_tools.core.io import read_dataset, split_path, write_split
 
     if split_path(args.out, args.name).exists() and not args.overwrite:
         raise OutputExistsError(split_path(args.out, args.name))

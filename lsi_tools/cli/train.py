@@ -54,7 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from lsi_tools.errors import OutputExistsError
+    from lsi_tools.core.errors import OutputExistsError
     from lsi_tools.torch.model import ModelConfig
     from lsi_tools.torch.train import TrainConfig, save_model, train_regressor
 
@@ -89,7 +89,7 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    from lsi_tools.errors import OutputExistsError
+    from lsi_tools.core.errors import OutputExistsError
     from lsi_tools.torch.evaluate import evaluate, report_section
 
     path = args.json or args.model.with_suffix(".eval.json")
@@ -100,7 +100,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(metrics, indent=2) + "\n")
     if args.report is not None:
-        from lsi_tools.report import add_section
+        from lsi_tools.validate.report import add_section
 
         add_section(args.report, report_section(metrics), html_path=args.html)
     if args.quiet:

@@ -24,8 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lsi_tools.report import build_document, check_target, write_report
     from lsi_tools.validate import validate_dataset
+    from lsi_tools.validate.report import build_document, check_target, write_report
 
     for path in (args.json, args.html):
         if path is not None:

@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from lsi_tools import __version__
-from lsi_tools.errors import LsiError, MissingExtraError
-from lsi_tools.geo import Georef
-from lsi_tools.geometry import Sim3, compose
-from lsi_tools.io import atomic_dir
+from lsi_tools.core.atomic import atomic_dir
+from lsi_tools.core.errors import LsiError, MissingExtraError
+from lsi_tools.core.geo import Georef
+from lsi_tools.core.geometry import Sim3, compose
 from lsi_tools.synth import writers as wr
 from lsi_tools.synth.path import drive, shot_times
 from lsi_tools.synth.render import Renderer

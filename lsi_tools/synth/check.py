@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
-from lsi_tools.errors import LsiError
-from lsi_tools.geometry import position_error, rotation_error_deg
+from lsi_tools.core.errors import LsiError
+from lsi_tools.core.geometry import position_error, rotation_error_deg
 
 
 def _key(image_ids: list[str]) -> list[str]:

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lsi_tools.geometry import quat_canonical, quat_multiply
-from lsi_tools.interpolate import slerp
+from lsi_tools.core.geometry import quat_canonical, quat_multiply
+from lsi_tools.core.interpolate import slerp
 
 TOUR_A = [(1.25, 1.25), (6.25, 1.25), (6.25, 5.0), (6.25, 1.25), (20.75, 1.25), (20.75, 5.0), (24.5, 5.0),
           (20.75, 5.0), (20.75, 8.75), (1.25, 8.75), (1.25, 5.0), (-2.5, 5.0), (1.25, 5.0), (1.25, 1.25)]

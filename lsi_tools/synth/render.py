@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lsi_tools.errors import MissingExtraError
-from lsi_tools.geometry import quat_to_matrix
+from lsi_tools.core.errors import MissingExtraError
+from lsi_tools.core.geometry import quat_to_matrix
 from lsi_tools.synth import scene as sc
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lsi_tools.geometry import matrix_to_quat
+from lsi_tools.core.geometry import matrix_to_quat
 
 CAMERAS = ("cam0", "cam1", "cam2", "cam3", "cam4", "cam5")
 YAW_DEG = (0.0, 72.4, 143.7, 216.2, 287.5)     # mounting yaw of the horizontal cameras

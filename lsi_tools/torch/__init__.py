@@ -14,7 +14,7 @@ Only this package (and, lazily, the ``prepare``/``train`` CLI commands) imports 
 
 from __future__ import annotations
 
-from lsi_tools.errors import MissingExtraError
+from lsi_tools.core.errors import MissingExtraError
 
 try:
     import cv2  # noqa: F401

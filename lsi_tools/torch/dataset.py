@@ -24,9 +24,9 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import torch
 
-from lsi_tools.errors import LsiError
-from lsi_tools.io import FRAMES, read_dataset, read_split
-from lsi_tools.schema import pose_arrays
+from lsi_tools.core.errors import LsiError
+from lsi_tools.core.io import FRAMES, read_dataset, read_split
+from lsi_tools.core.schema import pose_arrays
 from lsi_tools.torch.decode import read_rgb, resize_short, upright
 from lsi_tools.torch.prepare import cached_path, relative_inside
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lsi_tools.errors import SourceLayoutError
-from lsi_tools.imagesize import image_size
+from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.imagesize import image_size
 
 _FLAGS = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
           8: cv2.IMREAD_REDUCED_COLOR_8}

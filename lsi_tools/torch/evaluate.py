@@ -2,9 +2,9 @@
 
 - **retrieval**: the training image whose backbone feature (centre crop) has the largest cosine
   similarity with the test image's, its pose copied (what regressors were shown to approximate);
-- **pose oracle** and **mean pose**: the validation report's image-free baselines (``lsi_tools.leakage``).
+- **pose oracle** and **mean pose**: the validation report's image-free baselines (``lsi_tools.split.leakage``).
 
-Errors and summaries are the shared ones of ``lsi_tools.leakage`` (FORMATS.md, Evaluation conventions).
+Errors and summaries are the shared ones of ``lsi_tools.split.leakage`` (FORMATS.md, Evaluation conventions).
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import numpy as np
 import pyarrow as pa
 import torch
 
-from lsi_tools.errors import LsiError
-from lsi_tools.io import read_dataset, read_split
-from lsi_tools.schema import column_array, pose_arrays
+from lsi_tools.core.errors import LsiError
+from lsi_tools.core.io import read_dataset, read_split
+from lsi_tools.core.schema import column_array, pose_arrays
 from lsi_tools.torch.dataset import select_split
 from lsi_tools.torch.features import cached_features, load_backbone
 from lsi_tools.torch.train import TrainConfig, load_model, predict
@@ -41,8 +41,8 @@ def retrieve(train_feats: np.ndarray, query_feats: np.ndarray, chunk: int = 1024
 def _baselines(frames: pa.Table, rows_tr: np.ndarray, rows_te: np.ndarray
                ) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per test image (q, t, has-a-value) of the pose oracle and the mean pose."""
-    from lsi_tools.leakage import mean_pose, pose_oracle
     from lsi_tools.split import locations
+    from lsi_tools.split.leakage import mean_pose, pose_oracle
 
     q, t = pose_arrays(frames)
     cam = column_array(frames, "camera_id")
@@ -76,7 +76,7 @@ def evaluate(root: str | Path, split_name: str, model_path: str | Path,
              backbone: Callable[[], torch.nn.Module] = load_backbone, workers: int = 0,
              on_image: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Metrics of the model and the baselines on the split's test images (a JSON-ready dict)."""
-    from lsi_tools.leakage import pose_errors, summarise_errors
+    from lsi_tools.core.metrics import pose_errors, summarise_errors
 
     root = Path(root)
     trained = load_model(model_path)
@@ -112,7 +112,7 @@ def evaluate(root: str | Path, split_name: str, model_path: str | Path,
 
 def report_section(metrics: dict[str, Any]) -> dict[str, Any]:
     """The 'regressor' section of the validation report (same table layout as its baselines)."""
-    from lsi_tools.leakage import BASELINE_COLUMNS, baseline_rows
+    from lsi_tools.split.leakage import BASELINE_COLUMNS, baseline_rows
 
     rows = [r for name, s in metrics["methods"].items() for r in baseline_rows(name, s)]
     head = metrics["methods"][f"regressor ({metrics['head']})"]

@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from lsi_tools.errors import MissingExtraError
-from lsi_tools.io import atomic_file
+from lsi_tools.core.atomic import atomic_file
+from lsi_tools.core.errors import MissingExtraError
 from lsi_tools.torch.prepare import CACHE
 from lsi_tools.torch.transforms import IMAGENET_MEAN, IMAGENET_STD, Compose, Resize, ToFloat
 

@@ -18,8 +18,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lsi_tools.errors import LsiError, SourceLayoutError
-from lsi_tools.io import FRAMES, atomic_file, read_dataset
+from lsi_tools.core.atomic import atomic_file
+from lsi_tools.core.errors import LsiError, SourceLayoutError
+from lsi_tools.core.io import FRAMES, read_dataset
 
 CACHE = "cache"
 INDEX = "cache.json"

@@ -20,9 +20,10 @@ import numpy as np
 import pyarrow as pa
 import torch
 
-from lsi_tools.errors import LsiError, OutputExistsError
-from lsi_tools.io import atomic_file, read_dataset, read_split
-from lsi_tools.schema import pose_arrays
+from lsi_tools.core.atomic import atomic_file
+from lsi_tools.core.errors import LsiError, OutputExistsError
+from lsi_tools.core.io import read_dataset, read_split
+from lsi_tools.core.schema import pose_arrays
 from lsi_tools.torch.dataset import pose_stats, select_split
 from lsi_tools.torch.features import BACKBONE, cached_features, load_backbone
 from lsi_tools.torch.model import ModelConfig, build_model, pose_loss
@@ -94,7 +95,7 @@ def denormalise(t: np.ndarray, stats: dict[str, Any]) -> np.ndarray:
 def predict(model: torch.nn.Module, feats: np.ndarray, stats: dict[str, Any], batch: int = 256
             ) -> tuple[np.ndarray, np.ndarray]:
     """(q (N, 4) unit w >= 0, t (N, 3) metres) float64 world_from_cam for (N, 1280) features."""
-    from lsi_tools.geometry import quat_canonical
+    from lsi_tools.core.geometry import quat_canonical
 
     model.eval()
     ts, qs = [], []
@@ -111,7 +112,7 @@ def predict(model: torch.nn.Module, feats: np.ndarray, stats: dict[str, Any], ba
 
 def _validate(model: torch.nn.Module, feats: np.ndarray, q: np.ndarray, t: np.ndarray,
               stats: dict[str, Any]) -> dict[str, Any]:
-    from lsi_tools.leakage import pose_errors, summarise_errors
+    from lsi_tools.core.metrics import pose_errors, summarise_errors
 
     q_hat, t_hat = predict(model, feats, stats)
     return summarise_errors(*pose_errors(q_hat, t_hat, q, t))

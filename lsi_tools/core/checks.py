@@ -1,0 +1,137 @@
+"""Pure checks of the tables a dataset folder holds: frame schema and values, manifest keys, split tables.
+
+They live below ``io`` so that writing (and reading) a dataset checks it without importing the report
+layer; ``lsi validate`` runs the same checks and adds file, camera and split checks on top
+(``lsi_tools.validate``). A check returns ``Finding``s ('error' = the data is wrong, 'warning', 'info');
+messages name the row and the image_id so a user can find the culprit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from lsi_tools.core.schema import (
+    COLUMNS_BY_NAME,
+    FRAME_COLUMNS,
+    MANIFEST_FIELDS,
+    SCHEMA_VERSION,
+    SPLIT_NAMES,
+    pose_arrays,
+)
+
+UNIT_TOL = 1e-6  # |norm(q) - 1| above this is not a unit quaternion
+MAX_LISTED = 20  # per check, list this many rows by name and count the rest
+
+
+@dataclass(frozen=True)
+class Finding:
+    level: str   # error | warning | info
+    code: str    # short stable key, e.g. 'non-unit-quaternion'
+    message: str
+    rows: tuple[int, ...] = ()
+
+    def to_json(self) -> dict[str, Any]:
+        return {"level": self.level, "code": self.code, "message": self.message, "rows": list(self.rows)}
+
+
+def rows_finding(level: str, code: str, what: str, rows: np.ndarray, ids: np.ndarray,
+                  detail: list[str] | None = None) -> Finding:
+    rows = np.flatnonzero(rows) if rows.dtype == bool else rows
+    parts = []
+    for k, r in enumerate(rows[:MAX_LISTED]):
+        extra = f" ({detail[k]})" if detail else ""
+        parts.append(f"row {int(r)} image_id {ids[r]!r}{extra}")
+    more = f"; and {len(rows) - MAX_LISTED} more" if len(rows) > MAX_LISTED else ""
+    msg = f"frames.parquet: {what} in {len(rows)} row(s): " + "; ".join(parts) + more
+    return Finding(level, code, msg, tuple(int(r) for r in rows[:MAX_LISTED]))
+
+
+def check_schema(frames: pa.Table) -> list[Finding]:
+    out = []
+    names = set(frames.column_names)
+    for c in FRAME_COLUMNS:
+        if c.name not in names:
+            out.append(Finding("error", "missing-column", f"frames.parquet: column {c.name!r} is missing"))
+        elif not frames.schema.field(c.name).type.equals(c.type):
+            out.append(Finding("error", "column-type",
+                               f"frames.parquet: column {c.name!r} has type {frames.schema.field(c.name).type}, "
+                               f"expected {c.type}"))
+        elif not c.nullable and frames.column(c.name).null_count:
+            out.append(Finding("error", "null-in-required",
+                               f"frames.parquet: column {c.name!r} has {frames.column(c.name).null_count} "
+                               "null value(s); it is required"))
+    for extra in sorted(names - set(COLUMNS_BY_NAME)):
+        out.append(Finding("warning", "unknown-column", f"frames.parquet: column {extra!r} is not in the schema"))
+    return out
+
+
+def check_frames(frames: pa.Table) -> list[Finding]:
+    """Schema, finite poses, unit and canonical quaternions, unique ids, sane geo and sizes."""
+    out = check_schema(frames)
+    if any(f.level == "error" for f in out):
+        return out  # the value checks below assume the schema holds
+    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
+    q, t = pose_arrays(frames)
+    finite = np.isfinite(q).all(1) & np.isfinite(t).all(1)
+    if not finite.all():
+        out.append(rows_finding("error", "non-finite-pose", "NaN or infinite pose values", ~finite, ids))
+    norm = np.linalg.norm(q, axis=1)
+    bad = finite & (np.abs(norm - 1.0) > UNIT_TOL)
+    if bad.any():
+        detail = [f"norm {norm[r]:.9g}, expected 1 within {UNIT_TOL:g}" for r in np.flatnonzero(bad)]
+        out.append(rows_finding("error", "non-unit-quaternion", "non-unit quaternion", bad, ids, detail))
+    neg = finite & (q[:, 0] < 0)
+    if neg.any():
+        out.append(rows_finding("error", "non-canonical-quaternion", "quaternion with w < 0 (not canonical)",
+                                 neg, ids))
+    if pc.count_distinct(frames.column("image_id")).as_py() != frames.num_rows:
+        counts = pc.value_counts(frames.column("image_id"))
+        dup_vals = [v["values"].as_py() for v in counts if v["counts"].as_py() > 1]
+        dup_rows = np.flatnonzero(np.isin(ids, dup_vals))
+        out.append(rows_finding("error", "duplicate-image-id", "duplicate image_id", dup_rows, ids))
+    for name, lo, hi in (("lat", -90.0, 90.0), ("lon", -180.0, 180.0)):
+        v = frames.column(name).to_numpy(zero_copy_only=False).astype(float)
+        have = ~np.isnan(v)
+        bad = have & ~((v >= lo) & (v <= hi))
+        if bad.any():
+            out.append(rows_finding("error", f"bad-{name}", f"{name} outside [{lo}, {hi}]", bad, ids))
+    for name in ("width", "height"):
+        v = frames.column(name).to_numpy(zero_copy_only=False).astype(float)
+        bad = ~np.isnan(v) & (v <= 0)
+        if bad.any():
+            out.append(rows_finding("error", f"bad-{name}", f"non-positive image {name}", bad, ids))
+    return out
+
+
+def check_manifest(manifest: dict[str, Any]) -> list[Finding]:
+    out = []
+    for key, _typ, required, _doc in MANIFEST_FIELDS:
+        if required and key not in manifest:
+            out.append(Finding("error", "manifest-key", f"dataset.json: required key {key!r} is missing"))
+    version = manifest.get("schema_version")
+    if version is not None and str(version).split(".")[0] != SCHEMA_VERSION.split(".")[0]:
+        out.append(Finding("error", "schema-version",
+                           f"dataset.json: schema_version {version!r}, this tool reads {SCHEMA_VERSION}"))
+    return out
+
+
+def check_split_table(table: pa.Table, frames: pa.Table | None) -> list[str]:
+    problems = []
+    ids = table.column("image_id")
+    if len(pc.unique(ids)) != len(ids):
+        problems.append("an image_id appears more than once")
+    values = set(pc.unique(table.column("split")).to_pylist())
+    bad = values - set(SPLIT_NAMES)
+    if bad:
+        problems.append(f"unknown split values {sorted(bad)} (expected {', '.join(SPLIT_NAMES)})")
+    if frames is not None:
+        known = pc.is_in(ids, value_set=frames.column("image_id"))
+        missing = len(ids) - pc.sum(known).as_py() if len(ids) else 0
+        if missing:
+            problems.append(f"{missing} image_id(s) are not in frames.parquet")
+    return problems

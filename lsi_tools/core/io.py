@@ -1,0 +1,188 @@
+"""The one writer and reader of a dataset folder.
+
+```
+OUT/dataset.json          manifest (see schema.MANIFEST_FIELDS)
+OUT/frames.parquet        one row per image (schema.FRAME_COLUMNS)
+OUT/splits/<name>.parquet image_id -> split, parameters and results in the Arrow metadata
+OUT/images/...            optional, linked or copied images
+```
+Every write validates first, goes to a temporary path next to the target and is renamed into place, so
+a failure never leaves a half-written dataset. Nothing is replaced unless ``overwrite=True``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import itertools
+import json
+import os
+import shutil
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from lsi_tools.core.atomic import atomic_dir, atomic_file
+from lsi_tools.core.checks import check_frames, check_manifest, check_split_table
+from lsi_tools.core.errors import LsiError, OutputExistsError, SourceLayoutError, UsageError, ValidationError
+from lsi_tools.core.schema import POSE_CONVENTION, SCHEMA_VERSION, frame_schema, split_schema
+from lsi_tools.core.version import __version__
+
+MANIFEST = "dataset.json"
+FRAMES = "frames.parquet"
+SPLITS = "splits"
+IMAGE_MODES = ("link", "copy", "none")
+
+
+@dataclass(frozen=True)
+class Dataset:
+    root: Path
+    manifest: dict[str, Any]
+    frames: pa.Table
+
+    def split_names(self) -> list[str]:
+        d = self.root / SPLITS
+        return sorted(p.stem for p in d.glob("*.parquet")) if d.is_dir() else []
+
+
+@dataclass(frozen=True)
+class ImageTransfer:
+    """Images to bring into OUT: ``sources[i]`` (absolute) goes to ``OUT/dests[i]`` (relative).
+
+    ``extra_sources``/``extra_dests`` travel the same way (e.g. 7-Scenes depth maps) but are not counted as
+    images in the manifest.
+    """
+
+    sources: Sequence[Path | str]
+    dests: Sequence[str]
+    mode: str = "link"
+    extra_sources: Sequence[Path | str] = ()
+    extra_dests: Sequence[str] = ()
+
+
+def command_line() -> str:
+    return " ".join([Path(sys.argv[0]).name, *sys.argv[1:]])
+
+
+def _transfer_images(tmp: Path, images: ImageTransfer) -> None:
+    if images.mode not in IMAGE_MODES:
+        raise LsiError(f"unknown image mode {images.mode!r} (expected one of {', '.join(IMAGE_MODES)})")
+    if images.mode == "none":
+        return
+    made: set[Path] = set()
+    pairs = itertools.chain(zip(images.sources, images.dests, strict=True),
+                            zip(images.extra_sources, images.extra_dests, strict=True))
+    for src, rel in pairs:
+        dest = tmp / rel
+        if dest.parent not in made:
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            made.add(dest.parent)
+        if images.mode == "link":
+            os.symlink(Path(src).resolve(), dest)
+        else:
+            shutil.copy2(src, dest)
+
+
+def complete_manifest(manifest: dict[str, Any], frames: pa.Table, images_mode: str, n_images: int,
+                      command: str | None) -> dict[str, Any]:
+    """Fill in what io owns: version, convention, provenance and counts."""
+    out = dict(manifest)
+    out["schema_version"] = SCHEMA_VERSION
+    out["pose_convention"] = POSE_CONVENTION
+    out["images"] = {"mode": images_mode if n_images else "none", "count": n_images}
+    out["created"] = {
+        "tool": "lsi_tools",
+        "tool_version": __version__,
+        "command": command if command is not None else command_line(),
+        "time_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+    }
+    cols = {n: frames.column(n) for n in ("location_id", "sequence", "camera_id")}
+    out["counts"] = {
+        "frames": frames.num_rows,
+        "locations": len(pc.unique(cols["location_id"])),
+        "sequences": len(pc.unique(cols["sequence"])),
+        "cameras": len(pc.unique(cols["camera_id"])),
+    }
+    out.setdefault("georef", None)
+    out.setdefault("notes", [])
+    return out
+
+
+def write_dataset(out: str | Path, frames: pa.Table, manifest: dict[str, Any], *, overwrite: bool = False,
+                  images: ImageTransfer | None = None, command: str | None = None) -> Dataset:
+    """Validate and write a dataset folder atomically. Returns what a read would give."""
+    out = Path(out)
+    if (out.exists() or out.is_symlink()) and not overwrite:
+        raise OutputExistsError(out)
+    frames = frames.cast(frame_schema())
+    n_images = 0 if images is None or images.mode == "none" else len(images.sources)
+    manifest = complete_manifest(manifest, frames, images.mode if images else "none", n_images, command)
+    problems = [f.message for f in check_frames(frames) if f.level == "error"]
+    problems += [f.message for f in check_manifest(manifest) if f.level == "error"]
+    if problems:
+        raise ValidationError(problems)
+    with atomic_dir(out, overwrite) as tmp:
+        if images is not None:
+            _transfer_images(tmp, images)
+        pq.write_table(frames, tmp / FRAMES, compression="zstd")
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=False) + "\n")
+    return Dataset(out, manifest, frames)
+
+
+def read_dataset(root: str | Path) -> Dataset:
+    root = Path(root)
+    mpath, fpath = root / MANIFEST, root / FRAMES
+    for p in (mpath, fpath):
+        if not p.is_file():
+            raise SourceLayoutError(p, None, "a dataset folder written by 'lsi convert'", "no such file")
+    try:
+        manifest = json.loads(mpath.read_text())
+    except json.JSONDecodeError as e:
+        raise SourceLayoutError(mpath, e.lineno, "valid JSON", e.msg) from None
+    try:
+        frames = pq.read_table(fpath)
+    except (pa.ArrowInvalid, OSError) as e:
+        raise SourceLayoutError(fpath, None, "a Parquet file", str(e)) from None
+    return Dataset(root, manifest, frames)
+
+
+# --------------------------------------------------------------------------- splits
+def split_path(root: str | Path, name: str) -> Path:
+    if not name or "/" in name or "\\" in name or name.startswith("."):
+        raise UsageError(f"bad split name {name!r}: use letters, digits, '-', '_' and '.'")
+    return Path(root) / SPLITS / f"{name}.parquet"
+
+
+def write_split(root: str | Path, name: str, image_ids: Sequence[str] | np.ndarray,
+                split: Sequence[str] | np.ndarray, info: dict[str, Any], *, overwrite: bool = False,
+                frames: pa.Table | None = None) -> Path:
+    """Write splits/<name>.parquet atomically; ``info`` (parameters and results) goes in its metadata."""
+    path = split_path(root, name)
+    if path.exists() and not overwrite:
+        raise OutputExistsError(path)
+    table = pa.Table.from_arrays([pa.array(image_ids, pa.string()), pa.array(split, pa.string())],
+                                 schema=split_schema())
+    problems = check_split_table(table, frames)
+    if problems:
+        raise ValidationError([f"split {name!r}: {p}" for p in problems])
+    meta = {"lsi_split": json.dumps({"name": name, **info}, sort_keys=False)}
+    table = table.replace_schema_metadata(meta)
+    with atomic_file(path) as tmp:
+        pq.write_table(table, tmp)
+    return path
+
+
+def read_split(root: str | Path, name: str) -> tuple[pa.Table, dict[str, Any]]:
+    path = split_path(root, name)
+    if not path.is_file():
+        raise LsiError(f"{path}: no split named {name!r} (make one with 'lsi split')")
+    table = pq.read_table(path)
+    meta = table.schema.metadata or {}
+    info = json.loads(meta.get(b"lsi_split", b"{}"))
+    return table.replace_schema_metadata(None), info

@@ -1,0 +1,18 @@
+"""Source-format converters. The registry is an explicit dict: add a module, then a line here."""
+
+from __future__ import annotations
+
+from lsi_tools.ingest.base import Converter, FrameChunk, run_conversion
+from lsi_tools.ingest.cambridge import Cambridge
+from lsi_tools.ingest.navvis import NavvisIndoor
+from lsi_tools.ingest.rig import RigCapture
+from lsi_tools.ingest.sevenscenes import SevenScenes
+
+REGISTRY: dict[str, type] = {
+    "navvis-indoor": NavvisIndoor,
+    "cambridge": Cambridge,
+    "7scenes": SevenScenes,
+    "rig": RigCapture,
+}
+
+__all__ = ["REGISTRY", "Converter", "FrameChunk", "run_conversion"]

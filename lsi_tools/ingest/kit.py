@@ -1,0 +1,103 @@
+"""The converter kit: what every converter needs besides reading its own format.
+
+- ``sha256_file`` / ``sha256_bytes``: source checksums for the manifest's ``source.files``;
+- ``unit_quaternions``: refuse zero, non-finite or too-far-off quaternions at their source line, normalise
+  the rest and say how far off they were;
+- ``SourceRoot`` (in ``ingest.paths``, re-exported here): relative image paths checked against the source
+  root once per folder, found by listing, duplicates refused;
+- ``image_sizes``: width and height from the headers of the images that exist;
+- ``base_manifest``: the skeleton of a converter's part of dataset.json.
+
+A converter that uses these writes only what is particular to its format (see converters/README.md).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.imagesize import image_size
+from lsi_tools.ingest.paths import Locate, SourceRoot
+
+__all__ = ["Locate", "QuatNorms", "SourceRoot", "base_manifest", "image_sizes", "sha256_bytes", "sha256_file",
+           "unit_quaternions"]
+
+ROUNDING = 1e-9  # |norm - 1| below this is float rounding, not worth a word
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex SHA-256 of a file, read in 4 MiB blocks (source files can be large)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 22), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+@dataclass(frozen=True)
+class QuatNorms:
+    """Unit quaternions and how far each input was from unit norm."""
+
+    q: np.ndarray          # (N, 4) normalised
+    error: np.ndarray      # (N,) |norm - 1| of the input
+
+    @property
+    def max_error(self) -> float:
+        return float(self.error.max(initial=0.0))
+
+    def beyond(self, tol: float = ROUNDING) -> int:
+        """How many inputs were further than ``tol`` from unit norm (renormalised for more than rounding)."""
+        return int(np.count_nonzero(self.error > tol))
+
+
+def unit_quaternions(q: np.ndarray, locate: Locate, refuse_above: float | None = None,
+                     what: str = "rotation quaternion") -> QuatNorms:
+    """Normalise (N, 4) quaternions; a zero, non-finite or (with ``refuse_above``) too-far-off one is refused
+    at the line ``locate`` gives for it."""
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 4)
+    norm = np.linalg.norm(q, axis=1)
+    err = np.abs(norm - 1.0)
+    zero = ~np.isfinite(norm) | (norm == 0)
+    if zero.any():
+        i = int(np.flatnonzero(zero)[0])
+        path, line = locate(i)
+        raise SourceLayoutError(path, line, f"a non-zero, finite {what}", " ".join(f"{v:g}" for v in q[i]))
+    if refuse_above is not None and not (err <= refuse_above).all():
+        i = int(np.flatnonzero(~(err <= refuse_above))[0])
+        path, line = locate(i)
+        raise SourceLayoutError(path, line, f"a unit {what} (|norm - 1| <= {refuse_above:g})",
+                                f"norm {norm[i]:.9g}")
+    return QuatNorms(q / norm[:, None], err)
+
+
+def image_sizes(sources: Sequence[str | Path | None]) -> tuple[list[int | None], list[int | None]]:
+    """(widths, heights) from the headers of the images that exist (None where a row has none)."""
+    sizes = [image_size(p) if p is not None else (None, None) for p in sources]
+    return [s[0] for s in sizes], [s[1] for s in sizes]
+
+
+def base_manifest(name: str, fmt: str, version: str, root: str | Path, files: dict[str, str], *, licence: str,
+                  world_frame: tuple[str, str], citation: str | None = None,
+                  georef: dict[str, Any] | None = None, notes: Sequence[str] = (), **extra: Any) -> dict[str, Any]:
+    """A converter's part of dataset.json: what every manifest needs, then the format's own keys (``extra``;
+    a key ``source_extra`` is merged into ``source``). io adds versions, counts and provenance."""
+    source = {"format": fmt, "version": version, "root": str(Path(root).resolve()), "files": files,
+              **extra.pop("source_extra", {})}
+    out: dict[str, Any] = {"name": name, "source": source, "licence": licence}
+    if citation is not None:
+        out["citation"] = citation
+    out["world_frame"] = {"name": world_frame[0], "doc": world_frame[1]}
+    out["georef"] = georef
+    out.update(extra)
+    out["notes"] = list(notes)
+    return out

@@ -1,0 +1,242 @@
+"""Readers of the NavVis Indoor Dataset XML files (``poses/<scan>_poses.xml``, ``geo-reference.xml``).
+
+Poses files are read in two tiers. The fast tier accepts a document only when it has exactly the
+release's layout: an optional XML declaration, ``<poses>``, ``<pose>`` blocks of the fixed shape,
+``</poses>``, and every ``<`` of the body inside one of those blocks (counted: 22 per block), no ``&``,
+ASCII only, no characters XML forbids. Such a document is well-formed XML of that layout, so nothing is lost
+by not building an element tree; its numbers are converted in one numpy call. Anything else (comments,
+entities, attributes, a typo) goes to the standard library's parser, which checks the element sequence at
+once and, when that fails, walks the poses to name the first offending element.
+"""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lsi_tools.core.errors import SourceLayoutError
+
+POSE_TAGS = ["pose", "id", "translation", "x", "y", "z", "rotation", "w", "x", "y", "z"]
+POSE_PATHS = ["", "id", "translation", "translation/x", "translation/y", "translation/z", "rotation",
+              "rotation/w", "rotation/x", "rotation/y", "rotation/z"]
+NUMERIC = [3, 4, 5, 7, 8, 9, 10]  # offsets of x y z w x y z inside one pose's 11 elements
+ID_RE = re.compile(r"^(\d{5})-(cam\d+)$")
+_ALL_IDS_RE = re.compile(r"(?:\d{5}-cam\d+\n)*\d{5}-cam\d+")
+
+
+def _pose_pattern(capture: bool) -> bytes:
+    """One <pose> block of the release's exact shape; ``capture`` keeps the id and the seven numbers."""
+    text = rb"([^<&]*)" if capture else rb"[^<&]*"
+
+    def el(tag: bytes) -> bytes:
+        return rb"\s*<" + tag + b">" + text + b"</" + tag + b">"
+
+    return (rb"\s*<pose>" + el(b"id") + rb"\s*<translation>" + el(b"x") + el(b"y") + el(b"z")
+            + rb"\s*</translation>\s*<rotation>" + el(b"w") + el(b"x") + el(b"y") + el(b"z")
+            + rb"\s*</rotation>\s*</pose>")
+
+
+_POSE_RE = re.compile(_pose_pattern(capture=True))
+_HEAD_RE = re.compile(rb"(?:\xef\xbb\xbf)?(?:<\?xml[^<>&]*\?>)?\s*")
+_NOT_XML_CHAR_RE = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f]")
+_LT_PER_POSE = 22  # '<' characters in one <pose> block of the fixed shape
+SCAN_RE = re.compile(r"^\d{4}-\d{2}-\d{2}_\d{2}\.\d{2}\.\d{2}$")
+
+
+@dataclass(frozen=True)
+class ScanPoses:
+    ids: list[str]          # '00000-cam0', ...
+    locations: list[str]    # '00000', ...
+    cameras: list[str]      # 'cam0', ...
+    q: np.ndarray           # (N, 4) scan_from_cam, w x y z, normalised
+    t: np.ndarray           # (N, 3) camera centre in the scan frame
+    max_norm_error: float   # largest |norm(q) - 1| before normalising
+
+
+@dataclass(frozen=True)
+class GeoReference:
+    proj: str
+    angle_rad: float
+    z: float
+    scans: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (q root_from_scan, t)
+
+
+def _parse(path: Path, data: bytes) -> ET.Element:
+    try:
+        return ET.fromstring(data)
+    except ET.ParseError as e:
+        line, col = e.position
+        raise SourceLayoutError(path, line, "well-formed XML", f"{e.msg.split(':')[0]} at column {col + 1}") from None
+
+
+def _float(path: Path, where: str, text: str | None) -> float:
+    try:
+        v = float(text)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise SourceLayoutError(path, where, "a number", repr(text)) from None
+    if not np.isfinite(v):
+        raise SourceLayoutError(path, where, "a finite number", repr(text.strip() if text else text))
+    return v
+
+
+def _locate_pose_error(path: Path, root: ET.Element) -> None:
+    """Walk the poses one by one and raise for the first element that breaks the layout."""
+    for i, pose in enumerate(root):
+        where = f"pose[{i}]"
+        if pose.tag != "pose":
+            raise SourceLayoutError(path, where, "a <pose> element", f"<{pose.tag}>")
+        flat = list(pose.iter())
+        tags = [e.tag for e in flat]
+        if tags != POSE_TAGS:
+            raise SourceLayoutError(path, where, "<id>, <translation><x/><y/><z/>, <rotation><w/><x/><y/><z/>",
+                                    "<" + "><".join(tags[1:]) + ">")
+        for k in NUMERIC:
+            _float(path, f"{where}/{POSE_PATHS[k]}", flat[k].text)
+    raise SourceLayoutError(path, None, "<pose> elements", "an unexpected layout")
+
+
+def _fast_poses(data: bytes) -> tuple[list[str], np.ndarray, np.ndarray] | None:
+    """(ids, (N, 7) values, (N, 8) raw texts) when the document has exactly the release's layout, else None."""
+    start, end = data.find(b"<poses>"), data.rfind(b"</poses>")
+    if start < 0 or end < start or _HEAD_RE.fullmatch(data, 0, start) is None or data[end + 8:].strip():
+        return None
+    body = data[start + 7:end]
+    fields = _POSE_RE.findall(body)
+    if (not fields or body.count(b"<") != _LT_PER_POSE * len(fields) or b"&" in body or not body.isascii()
+            or _NOT_XML_CHAR_RE.search(body)):
+        return None
+    try:
+        arr = np.array(fields, dtype=object)
+        values = arr[:, 1:].astype(np.float64)
+        ids = [b.decode("ascii").strip() for b in arr[:, 0]]
+    except (ValueError, UnicodeDecodeError):
+        return None  # the slow path names the offending element
+    return ids, values, arr
+
+
+def read_poses(path: Path, data: bytes | None = None) -> ScanPoses:
+    """One ``<scan>_poses.xml``: ids, scan_from_cam quaternions (normalised) and camera centres."""
+    data = path.read_bytes() if data is None else data
+    fast = _fast_poses(data)
+    if fast is not None:
+        ids, values, raw = fast
+        return _finish_poses(path, ids, values, lambda i, k: repr(raw[i, 1 + k].decode("ascii").strip()))
+    root = _parse(path, data)
+    if root.tag != "poses":
+        raise SourceLayoutError(path, root.tag, "a <poses> root element", f"<{root.tag}>")
+    elems = list(root.iter())[1:]
+    tags = [e.tag for e in elems]
+    n = len(root)
+    if n == 0:
+        raise SourceLayoutError(path, "poses", "at least one <pose>", "none")
+    if len(tags) != 11 * n or tags != POSE_TAGS * n:
+        _locate_pose_error(path, root)
+    texts = [e.text for e in elems]
+    try:
+        values = np.array([[float(v) for v in texts[k::11]] for k in NUMERIC], dtype=np.float64).T  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        _locate_pose_error(path, root)
+        raise  # unreachable: the walk raises
+    ids = [(texts[11 * i + 1] or "").strip() for i in range(n)]
+    return _finish_poses(path, ids, values, lambda i, k: repr((texts[11 * i + NUMERIC[k]] or "").strip()))
+
+
+def _finish_poses(path: Path, ids: list[str], values: np.ndarray, shown: Callable[[int, int], str]) -> ScanPoses:
+    """Checks shared by both tiers: finite values, id format, unique ids, unit quaternions."""
+    n = len(ids)
+    finite = np.isfinite(values)
+    if not finite.all():
+        i, k = np.argwhere(~finite)[0]
+        raise SourceLayoutError(path, f"pose[{i}] (id {ids[i]!r})/{POSE_PATHS[NUMERIC[k]]}",
+                                "a finite number", shown(int(i), int(k)))
+    # One regex over all ids at once; the per-id loop only runs to name an offender.
+    if _ALL_IDS_RE.fullmatch("\n".join(ids)) is None:
+        for i, s in enumerate(ids):
+            if ID_RE.match(s) is None:
+                raise SourceLayoutError(path, f"pose[{i}]/id", "an id like '00000-cam0'", repr(s))
+    locs = [s[:5] for s in ids]
+    cams = [s[6:] for s in ids]
+    if len(set(ids)) != n:
+        seen: set[str] = set()
+        for i, s in enumerate(ids):
+            if s in seen:
+                raise SourceLayoutError(path, f"pose[{i}]/id", "a unique id", f"{s!r} again")
+            seen.add(s)
+    q = values[:, 3:7]
+    norm = np.linalg.norm(q, axis=1)
+    bad = np.abs(norm - 1.0) > 1e-6
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise SourceLayoutError(path, f"pose[{i}] (id {ids[i]!r})/rotation", "a unit quaternion",
+                                f"norm {norm[i]:.9g}")
+    return ScanPoses(ids, locs, cams, q / norm[:, None], values[:, :3].copy(),
+                     float(np.abs(norm - 1.0).max()))
+
+
+def _child(path: Path, elem: ET.Element, tag: str, where: str) -> ET.Element:
+    found = elem.find(tag)
+    if found is None:
+        raise SourceLayoutError(path, where, f"a <{tag}> element", "none")
+    return found
+
+
+def _pose_of(path: Path, elem: ET.Element, where: str) -> tuple[np.ndarray, np.ndarray]:
+    pose = _child(path, elem, "pose", where)
+    tr = _child(path, pose, "translation", f"{where}/pose")
+    ro = _child(path, pose, "rotation", f"{where}/pose")
+    t = np.array([_float(path, f"{where}/pose/translation/{a}", _child(path, tr, a, f"{where}/pose/translation").text)
+                  for a in "xyz"])
+    q = np.array([_float(path, f"{where}/pose/rotation/{a}", _child(path, ro, a, f"{where}/pose/rotation").text)
+                  for a in "wxyz"])
+    norm = np.linalg.norm(q)
+    if abs(norm - 1.0) > 1e-6:
+        raise SourceLayoutError(path, f"{where}/pose/rotation", "a unit quaternion", f"norm {norm:.9g}")
+    return q / norm, t
+
+
+def read_georeference(path: Path) -> GeoReference:
+    root = _parse(path, path.read_bytes())
+    if root.tag != "bundle":
+        raise SourceLayoutError(path, root.tag, "a <bundle> root element", f"<{root.tag}>")
+    geo = _child(path, root, "georeference", "bundle")
+    proj = (_child(path, geo, "proj", "bundle/georeference").text or "").strip()
+    if not proj.startswith("+proj="):
+        raise SourceLayoutError(path, "bundle/georeference/proj", "a PROJ string like '+proj=tmerc ...'", repr(proj))
+    angle = _float(path, "bundle/georeference/angle", _child(path, geo, "angle", "bundle/georeference").text)
+    z_el = geo.find("z")
+    z = 0.0 if z_el is None else _float(path, "bundle/georeference/z", z_el.text)
+    scans: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for i, ds in enumerate(root.findall("dataset")):
+        where = f"bundle/dataset[{i}]"
+        name = (_child(path, ds, "name", where).text or "").strip()
+        if not SCAN_RE.match(name):
+            raise SourceLayoutError(path, f"{where}/name", "a scan id like '2015-08-16_15.34.11'", repr(name))
+        if name in scans:
+            raise SourceLayoutError(path, f"{where}/name", "each scan once", f"{name!r} again")
+        scans[name] = _pose_of(path, ds, f"{where} ({name})")
+    return GeoReference(proj, angle, z, scans)
+
+
+def read_split_list(path: Path, scans: set[str]) -> dict[str, tuple[str, int]]:
+    """Official list -> {image_id ('<scan>/<id>'): (path name, line number)}, for the scans being converted
+    (lines of other scans are skipped: TUM-LSI is one scan of a larger release)."""
+    out: dict[str, tuple[str, int]] = {}
+    for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
+        line = raw.strip()
+        if not line:
+            continue
+        parts = line.split("/")
+        if len(parts) != 2 or not SCAN_RE.match(parts[0]) or not parts[1].endswith(".jpg") \
+                or not ID_RE.match(parts[1][:-4]):
+            raise SourceLayoutError(path, lineno, "a line like '2015-08-16_15.34.11/00000-cam0.jpg'", repr(line))
+        if parts[0] in scans:
+            image_id = f"{parts[0]}/{parts[1][:-4]}"
+            if image_id in out:
+                raise SourceLayoutError(path, lineno, "each image once", f"{image_id} again (line {out[image_id][1]})")
+            out[image_id] = (str(path), lineno)
+    return out

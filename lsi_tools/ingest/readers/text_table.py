@@ -1,0 +1,178 @@
+"""Columns of a whitespace- or comma-separated text table, read fast and refused precisely.
+
+A parse goes through pyarrow's CSV reader first (fast); when that refuses the text, a line-by-line reader
+finds the exact line and says what was expected, or accepts layouts the fast path cannot (several spaces,
+tabs, spaces in paths). Lines that are empty or start with ``#`` are skipped. Column kinds: ``f`` float64,
+``i`` int64, ``s`` string, ``r`` the rest of the line (a string), ``t`` decimal seconds -> exact int64
+nanoseconds (digit by digit: epoch seconds in a float64 keep only about 0.2 us).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from lsi_tools.core.errors import SourceLayoutError
+
+_COMMENT = re.compile(rb"(?m)^[ \t]*#[^\n]*")
+_RUN_WS = re.compile(rb"[ \t]+")
+_EDGE_WS = re.compile(rb"(?m)^ | (?=\r?$)")
+
+
+def row_line(data: bytes, row: int) -> int:
+    """1-based line number of data row ``row`` (rows skip empty and '#' lines). Used only on errors."""
+    seen = -1
+    for n, line in enumerate(data.splitlines(), 1):
+        s = line.strip()
+        if s and not s.startswith(b"#"):
+            seen += 1
+            if seen == row:
+                return n
+    return n if data else 1
+
+
+def _strip_comments(data: bytes) -> bytes:
+    """Drop '#' lines. Headers are the common case and are cut off directly; a regex over a whole
+    60 MB file costs more than parsing it."""
+    start = 0
+    while data.startswith(b"#", start) or data.startswith(b"\n", start):
+        nl = data.find(b"\n", start)
+        start = len(data) if nl < 0 else nl + 1
+    body = data[start:] if start else data
+    return _COMMENT.sub(b"", body) if b"#" in body else body
+
+
+def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
+    """Columns by pyarrow (kinds: f float64, i int64, s string, t decimal seconds -> int64 ns), or None
+    when it cannot read the text."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.csv as pcsv
+
+    text = _strip_comments(data)
+    if sep == " " and (b"\t" in text or b"  " in text or b" \n" in text or text.startswith(b" ")):
+        if "s" in kinds:  # a string field (a path) may hold spaces of its own: leave it to the line reader
+            return None
+        text = _EDGE_WS.sub(b"", _RUN_WS.sub(b" ", text))   # numbers only: any run of blanks is one separator
+    types = {"f": pa.float64(), "i": pa.int64(), "s": pa.string(), "t": pa.string()}
+    names = [f"c{i}" for i in range(len(kinds))]
+    try:
+        t = pcsv.read_csv(pa.py_buffer(text),
+                          read_options=pcsv.ReadOptions(column_names=names, block_size=1 << 24),
+                          parse_options=pcsv.ParseOptions(delimiter=sep, quote_char=False),
+                          convert_options=pcsv.ConvertOptions(column_types=dict(zip(names, map(types.get, kinds),
+                                                                                       strict=True))))
+    except (pa.ArrowInvalid, pa.ArrowTypeError):
+        return None
+    cols = []
+    for name, k in zip(names, kinds, strict=True):
+        c = t.column(name)
+        if c.null_count:
+            return None
+        if k == "s":
+            cols.append(pc.utf8_trim_whitespace(c).to_numpy(zero_copy_only=False))
+        elif k == "t":
+            ns = _decimal_seconds_to_ns(c)
+            if ns is None:
+                return None
+            cols.append(ns)
+        else:
+            cols.append(c.to_numpy())
+    return cols
+
+
+def _slow_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra_ok: bool) -> list[np.ndarray]:
+    """Line-by-line reader: the reference behaviour, with the exact line of the first bad row."""
+    conv: dict[str, Callable[[str], object]] = {"f": float, "i": int, "s": str, "r": str, "t": _seconds_to_ns}
+    rows: list[list[object]] = []
+    for n, raw in enumerate(data.decode("utf-8", errors="replace").splitlines(), 1):
+        s = raw.strip()
+        if not s or s.startswith("#"):
+            continue
+        if kinds.endswith("r"):
+            parts = s.split(None, len(kinds) - 1)
+        else:
+            parts = [p.strip() for p in (s.split(",") if sep == "," else s.split())]
+        if len(parts) < len(kinds) or (len(parts) > len(kinds) and not extra_ok):
+            raise SourceLayoutError(path, n, what, f"{len(parts)} fields: {s[:80]!r}")
+        try:
+            rows.append([conv[k](p) for k, p in zip(kinds, parts, strict=False)])
+        except ValueError:
+            raise SourceLayoutError(path, n, what, repr(s[:80])) from None
+    if not rows:
+        raise SourceLayoutError(path, None, what, "no data rows")
+    dtypes = {"f": np.float64, "i": np.int64, "s": object, "r": object, "t": np.int64}
+    return [np.array([r[j] for r in rows], dtype=dtypes[k]) for j, k in enumerate(kinds)]
+
+
+def _seconds_to_ns(text: str) -> int:
+    """Decimal seconds -> integer nanoseconds, exactly (a float64 of epoch seconds keeps only ~0.2 us)."""
+    from decimal import ROUND_HALF_UP, Decimal, InvalidOperation
+
+    try:
+        d = Decimal(text.strip())
+    except InvalidOperation:
+        raise ValueError(text) from None
+    if not d.is_finite():
+        raise ValueError(text)
+    return int((d * 1_000_000_000).to_integral_value(rounding=ROUND_HALF_UP))
+
+
+def _decimal_seconds_to_ns(col: object) -> np.ndarray | None:
+    """Vectorised ``_seconds_to_ns`` for plain decimals ('123.456'); None if any value is another shape."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    s = col  # from a single-space table: no whitespace inside a field (anything odd fails the casts below)
+    if pc.any(pc.match_substring(s, "-")).as_py():  # the split below would get the sign of the fraction wrong
+        return None
+    dotted = pc.match_substring(s, ".")
+    if not pc.all(dotted).as_py():
+        s = pc.if_else(dotted, s, pc.binary_join_element_wise(s, ".", ""))
+    parts = pc.split_pattern(s, ".", max_splits=1)
+    try:  # a cast refuses anything but digits ('1e9', '', 'nan'): the line-by-line reader takes over
+        whole = pc.cast(pc.list_element(parts, 0), pa.int64()).to_numpy()
+        frac = pc.utf8_slice_codeunits(pc.utf8_rpad(pc.list_element(parts, 1), 10, "0"), 0, 10)
+        tenth_ns = pc.cast(frac, pa.int64()).to_numpy()   # 10 digits: round the 10th like Decimal does
+    except (pa.ArrowInvalid, pa.ArrowTypeError):
+        return None
+    if (tenth_ns < 0).any():  # '1.+5': a sign after the point
+        return None
+    return whole * 1_000_000_000 + (tenth_ns + 5) // 10
+
+
+def read_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra: int = 0) -> list[np.ndarray]:
+    """The first ``len(kinds)`` columns of a text table; ``extra`` optional trailing columns are ignored
+    (the fast path is only tried for the exact width, then for each extra width)."""
+    if "r" not in kinds:
+        for width in range(len(kinds), len(kinds) + extra + 1):
+            cols = _fast_table(data, kinds + "f" * (width - len(kinds)), sep)
+            if cols is not None and len(cols[0]):
+                return cols[: len(kinds)]
+    elif sep == " ":
+        cols = _fast_table(data, kinds.replace("r", "s"), sep)
+        if cols is not None and len(cols[0]):
+            return cols
+    return _slow_table(path, data, kinds, sep, what, extra_ok=extra > 0)
+
+
+def header_fields(path: Path, data: bytes, sep: str) -> tuple[list[str], int, bytes]:
+    """The column names on a table's first line that is neither empty nor a '#' comment, its line number, and
+    the data with that line turned into a comment (so ``read_table`` and ``row_line`` see data rows only)."""
+    start = 0
+    for n, line in enumerate(data.splitlines(keepends=True), 1):
+        s = line.strip()
+        if s and not s.startswith(b"#"):
+            try:
+                text = s.decode("utf-8")
+            except UnicodeDecodeError:
+                raise SourceLayoutError(path, n, "a UTF-8 header line naming the columns", repr(s[:60])) from None
+            names = [f.strip().lower() for f in (text.split(sep) if sep != " " else text.split())]
+            if len(set(names)) != len(names) or not all(names):
+                raise SourceLayoutError(path, n, "a header line naming each column once", repr(text[:80]))
+            return names, n, data[:start] + b"#" + data[start:]
+        start += len(line)
+    raise SourceLayoutError(path, None, "a header line naming the columns", "an empty file")

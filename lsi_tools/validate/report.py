@@ -1,0 +1,291 @@
+"""A validation Report -> a JSON document (the source of truth) and one self-contained HTML page.
+
+The HTML embeds its figures as PNG data URIs and loads nothing else, so it opens offline and can be mailed.
+It is rendered from the JSON alone, which is why later stages (regressor results, exports) can add a
+section to an existing report with ``add_section`` and get both files updated; ``new_figure`` and
+``figure_entry`` make a section's pictures the same way the validation report makes its own.
+
+Document (JSON)::
+
+    {"lsi_report": 1, "root": str, "split": str | null, "ok": bool,
+     "counts": {"error": int, "warning": int, "info": int},
+     "verdict": {"level": "high" | "medium" | "low" | "unknown", "line": str, ...} | null,
+     "findings": [{"level", "code", "message", "rows"}],
+     "sections": [section, ...]}
+
+Section (rendered generically, in list order; ``id`` is unique within a document)::
+
+    {"id": str, "title": str,
+     "text": [str, ...],                                   # paragraphs
+     "tables": [{"title": str (optional), "columns": [str, ...], "rows": [[cell, ...], ...]}],
+     "figures": [{"title": str, "png_base64": str, "data": {...} (optional: the plotted numbers)}],
+     "data": {...}}                                        # optional, machine-readable, not rendered
+
+A cell is a string, a number or null. The page shows a number exactly as the JSON writes it (null as
+'-'), so every number in the page can be found in the JSON.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io as _io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lsi_tools.core.errors import LsiError, MissingExtraError, OutputExistsError
+
+MAX_MAP_POINTS = 20_000  # positions drawn on the map (sampled per label); the numbers use every image
+MAX_ARROWS = 1_500       # viewing directions drawn
+MAX_BARS = 40            # categories in a bar chart (the largest ones; the table keeps all)
+COLOURS = {"train": "#1f77b4", "test": "#d62728", "val": "#2ca02c", "buffer": "#9a9a9a", "(none)": "#d9d9d9",
+           "frames": "#333333"}
+
+
+# --------------------------------------------------------------------------- document
+def build_document(report: Any, figures: bool = True) -> dict[str, Any]:
+    """The JSON document of a ``lsi_tools.validate.Report``, with its figures drawn when ``figures``."""
+    doc = report.to_json()
+    if figures:
+        by_id = {s["id"]: s for s in doc["sections"]}
+        for plot in report.plots:
+            sec = by_id.get(plot["section"])
+            if sec is not None:
+                sec["figures"].append(draw(plot, sec))
+    return doc
+
+
+def check_section(section: Any) -> None:
+    """LsiError naming what is wrong if ``section`` does not follow the section format above."""
+    if not isinstance(section, dict):
+        raise LsiError(f"report section: expected a dict, found {type(section).__name__}")
+    for key, typ in (("id", str), ("title", str)):
+        if not isinstance(section.get(key), typ):
+            raise LsiError(f"report section: expected {key!r} as a string, found {section.get(key)!r}")
+    for key in ("text", "tables", "figures"):
+        if not isinstance(section.get(key, []), list):
+            raise LsiError(f"report section {section['id']!r}: {key!r} must be a list")
+    for i, t in enumerate(section.get("tables", [])):
+        cols, rows = t.get("columns"), t.get("rows")
+        if not isinstance(cols, list) or not isinstance(rows, list):
+            raise LsiError(f"report section {section['id']!r}: table {i} needs 'columns' and 'rows' lists")
+        for j, r in enumerate(rows):
+            if not isinstance(r, list) or len(r) != len(cols):
+                raise LsiError(f"report section {section['id']!r}: table {i} row {j} has "
+                               f"{len(r) if isinstance(r, list) else 'no'} cells, expected {len(cols)}")
+    for i, f in enumerate(section.get("figures", [])):
+        if not isinstance(f.get("png_base64"), str):
+            raise LsiError(f"report section {section['id']!r}: figure {i} needs a 'png_base64' string")
+
+
+def add_section(json_path: str | Path, section: dict[str, Any], html_path: str | Path | None = None
+                ) -> dict[str, Any]:
+    """Add ``section`` to the report at ``json_path`` (replacing one with the same id), rewrite the JSON
+    and, if ``html_path`` is given, re-render the HTML page from it. Returns the updated document."""
+    check_section(section)
+    path = Path(json_path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise LsiError(f"{path}: no report here (write one with 'lsi validate --json')") from None
+    except json.JSONDecodeError as e:
+        raise LsiError(f"{path}:{e.lineno}: expected a JSON report, found invalid JSON ({e.msg})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("sections"), list):
+        raise LsiError(f"{path}: expected a report with a 'sections' list")
+    full = {"text": [], "tables": [], "figures": [], **section}
+    ids = [s.get("id") for s in doc["sections"]]
+    if full["id"] in ids:
+        doc["sections"][ids.index(full["id"])] = full
+    else:
+        doc["sections"].append(full)
+    write_report(doc, json_path=path, html_path=html_path, overwrite=True)
+    return doc
+
+
+def write_report(doc: dict[str, Any], json_path: str | Path | None = None, html_path: str | Path | None = None,
+                 overwrite: bool = False) -> None:
+    """Write the document as JSON and/or HTML, each atomically; existing files only with ``overwrite``."""
+    targets = [(Path(p), kind) for p, kind in ((json_path, "json"), (html_path, "html")) if p is not None]
+    for p, _ in targets:
+        check_target(p, overwrite)
+    for p, kind in targets:
+        text = json.dumps(doc, indent=1, allow_nan=False) + "\n" if kind == "json" else render_html(doc)
+        _write_atomic(p, text)
+
+
+def check_target(path: str | Path, overwrite: bool) -> None:
+    """A report file may be written at ``path``: its folder exists and it does not (unless overwrite)."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise OutputExistsError(path)
+    if not path.parent.is_dir():
+        raise LsiError(f"{path}: cannot write the report, folder {path.parent} does not exist")
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    from lsi_tools.core.atomic import atomic_file
+
+    with atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+# --------------------------------------------------------------------------- HTML
+_CSS = """body{font:14px/1.45 system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:.6em 0 1.2em}td,th{border:1px solid #ccc;padding:2px 8px;text-align:left}
+th{background:#f2f2f2}td.n{text-align:right;font-variant-numeric:tabular-nums}caption{text-align:left;
+font-weight:600;padding:.3em 0}img{max-width:100%}figure{margin:1em 0}.verdict{padding:.6em 1em;
+border-radius:4px}.high{background:#fde0dc}.medium{background:#fff3cd}.low{background:#e2f0d9}
+.unknown{background:#eee}.error{color:#b00020}.warning{color:#8a6d00}"""
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "<td>-</td>"
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return f"<td>{html.escape(str(v))}</td>"
+    return f'<td class="n">{json.dumps(v)}</td>'
+
+
+def _table(t: dict[str, Any]) -> str:
+    cap = f"<caption>{html.escape(t['title'])}</caption>" if t.get("title") else ""
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in t["columns"])
+    body = "".join("<tr>" + "".join(_cell(v) for v in r) + "</tr>" for r in t["rows"])
+    return f"<table>{cap}<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _section(s: dict[str, Any]) -> str:
+    parts = [f'<section id="{html.escape(s["id"])}"><h2>{html.escape(s["title"])}</h2>']
+    parts += [f"<p>{html.escape(str(p))}</p>" for p in s.get("text", [])]
+    parts += [_table(t) for t in s.get("tables", [])]
+    for f in s.get("figures", []):
+        title = html.escape(f.get("title", ""))
+        parts.append(f'<figure><img alt="{title}" src="data:image/png;base64,{f["png_base64"]}">'
+                     f"<figcaption>{title}</figcaption></figure>")
+    return "\n".join(parts) + "</section>"
+
+
+def render_html(doc: dict[str, Any]) -> str:
+    """One self-contained page: verdict, findings, then every section in order."""
+    title = f"lsi validate: {doc.get('root', '')}" + (f" (split {doc['split']})" if doc.get("split") else "")
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+             f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"]
+    v = doc.get("verdict")
+    if v:
+        parts.append(f'<p class="verdict {html.escape(v["level"])}">{html.escape(v["line"])}</p>')
+    c = doc.get("counts", {})
+    parts.append(f"<p>{'OK' if doc.get('ok') else 'FAILED'}: {c.get('error', 0)} error(s), "
+                 f"{c.get('warning', 0)} warning(s), {c.get('info', 0)} note(s)</p>")
+    rows = "".join(f'<tr><td class="{html.escape(f["level"])}">{html.escape(f["level"])}</td>'
+                   f"<td>{html.escape(f['code'])}</td><td>{html.escape(f['message'])}</td></tr>"
+                   for f in doc.get("findings", []))
+    parts.append("<h2>Findings</h2><table><thead><tr><th>level</th><th>code</th><th>message</th></tr></thead>"
+                 f"<tbody>{rows}</tbody></table>")
+    parts += [_section(s) for s in doc.get("sections", [])]
+    return "\n".join(parts) + "\n</body></html>\n"
+
+
+# --------------------------------------------------------------------------- figures
+def new_figure(w: float, h: float) -> Any:
+    """A matplotlib Figure (w x h inches, Agg canvas, no pyplot state) for a section's picture."""
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise MissingExtraError("matplotlib", "report") from None
+    fig = Figure(figsize=(w, h), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)  # no pyplot: no global figure state, safe in any process
+    return fig
+
+
+def _png(fig: Any) -> str:
+    buf = _io.BytesIO()
+    fig.savefig(buf, format="png")
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def figure_entry(fig: Any, title: str, data: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A section's figure entry from a matplotlib Figure (e.g. one made with ``new_figure``)."""
+    return {"title": title, "png_base64": _png(fig), **({"data": data} if data is not None else {})}
+
+
+def draw(plot: dict[str, Any], section: dict[str, Any]) -> dict[str, Any]:
+    """One figure entry ({"title", "png_base64", "data"}) from a plot input of a Report."""
+    kind = plot["kind"]
+    if kind == "map":
+        return _map(plot)
+    if kind == "hist":
+        return _hist(plot)
+    if kind == "bars":
+        return _bars(plot, section["tables"][plot["table"]])
+    raise ValueError(f"unknown plot kind {kind!r}")
+
+
+def _map(plot: dict[str, Any]) -> dict[str, Any]:
+    xy, d, labels = np.asarray(plot["xy"]), np.asarray(plot["dir"]), np.asarray(plot["labels"])
+    rng = np.random.default_rng(0)
+    names = [n for n in (*COLOURS, *sorted(set(labels.tolist()) - set(COLOURS))) if np.any(labels == n)]
+    # One sampling rate for all labels keeps the picture's densities true; a small label keeps at
+    # least a tenth of the budget so that a few test images do not vanish.
+    rate = min(1.0, MAX_MAP_POINTS / max(len(labels), 1))
+    fig = new_figure(9, 7)
+    ax = fig.add_subplot()
+    shown = {}
+    span = float(np.ptp(xy, axis=0).max()) if len(xy) else 1.0
+    arrow = max(span, 1e-9) * 0.015  # arrow length in metres: readable at any scale of the map
+    for n in names:
+        rows = np.flatnonzero(labels == n)
+        keep = min(len(rows), max(int(round(len(rows) * rate)), MAX_MAP_POINTS // 10))
+        if keep < len(rows):  # downsample the picture only: every number in the report uses all rows
+            rows = np.sort(rng.choice(rows, keep, replace=False))
+        shown[n] = [int(len(rows)), int(np.sum(labels == n))]
+        ax.scatter(xy[rows, 0], xy[rows, 1], s=6, c=COLOURS.get(n, "#8c564b"), label=f"{n} ({shown[n][1]})",
+                   linewidths=0, zorder=3 if n == "test" else 2)
+        k = rows[:: max(1, len(rows) * len(names) // MAX_ARROWS)]
+        ax.quiver(xy[k, 0], xy[k, 1], d[k, 0], d[k, 1], color=COLOURS.get(n, "#8c564b"), angles="xy",
+                  scale_units="xy", scale=1.0 / arrow, width=0.0015, headwidth=3, alpha=0.6, zorder=1)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(loc="best", fontsize=8, markerscale=2)
+    ax.set_title("Camera positions from above, arrows = viewing direction")
+    total = sum(v[1] for v in shown.values())
+    drawn = sum(v[0] for v in shown.values())
+    title = "Top-down map" + (f" (showing {drawn} of {total} images)" if drawn < total else "")
+    return {"title": title, "png_base64": _png(fig), "data": {"shown_of_total": shown}}
+
+
+def _hist(plot: dict[str, Any]) -> dict[str, Any]:
+    v = np.asarray(plot["values"], np.float64)
+    v = v[np.isfinite(v)]
+    counts, edges = np.histogram(v, bins=40) if len(v) else (np.zeros(0, int), np.zeros(0))
+    fig = new_figure(8, 3.6)
+    ax = fig.add_subplot()
+    if len(v):
+        ax.stairs(counts, edges, fill=True, color=COLOURS["test"], alpha=0.8)
+    if plot.get("mark") is not None:
+        ax.axvline(plot["mark"], color="k", ls="--", lw=1, label=f"near-duplicate bound {plot['mark']:g} m")
+        ax.legend(fontsize=8)
+    ax.set_xlabel(plot.get("xlabel", ""))
+    ax.set_ylabel("test images")
+    return {"title": plot["title"], "png_base64": _png(fig),
+            "data": {"bin_edges": [round(float(e), 4) for e in edges], "counts": counts.tolist()}}
+
+
+def _bars(plot: dict[str, Any], table: dict[str, Any]) -> dict[str, Any]:
+    cols = table["columns"][1:-1]  # key column first, 'all' last
+    rows = sorted(table["rows"], key=lambda r: -r[-1])[:MAX_BARS]
+    fig = new_figure(8, max(2.0, 0.28 * len(rows) + 1.2))
+    ax = fig.add_subplot()
+    left = np.zeros(len(rows))
+    for j, c in enumerate(cols):
+        val = np.array([r[1 + j] for r in rows], float)
+        ax.barh([str(r[0]) for r in rows], val, left=left, color=COLOURS.get(c, "#8c564b"), label=c)
+        left += val
+    ax.invert_yaxis()
+    ax.set_xlabel("images")
+    ax.legend(fontsize=8)
+    more = f" (largest {MAX_BARS} of {len(table['rows'])})" if len(table["rows"]) > MAX_BARS else ""
+    return {"title": plot["title"] + more, "png_base64": _png(fig)}
