@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -72,7 +73,8 @@ def test_split_write_read_and_checks(tmp_path):
                    frames=ds.frames)
     table, info = io.read_split(ds.root, "s")
     assert table.column("split").to_pylist() == ["train", "train", "test", "test"]
-    assert info == {"name": "s", "params": {"mode": "x"}}
+    sha = hashlib.sha256((ds.root / "frames.parquet").read_bytes()).hexdigest()
+    assert info == {"name": "s", "params": {"mode": "x"}, "dataset": {"frames_sha256": sha}}
     with pytest.raises(OutputExistsError):
         io.write_split(ds.root, "s", ids, ["train"] * 4, {})
     with pytest.raises(ValidationError, match="unknown split values"):

@@ -11,6 +11,7 @@ cv2 = pytest.importorskip("cv2")
 from torch_fakes import image_dataset, position_image, smooth_image, write_rgb  # noqa: E402
 
 from lsi_tools.core.errors import LsiError, SourceLayoutError  # noqa: E402
+from lsi_tools.core.io import write_split  # noqa: E402
 from lsi_tools.torch import PoseDataset, posenet_test, posenet_train  # noqa: E402
 from lsi_tools.torch.dataset import mean_image  # noqa: E402
 from lsi_tools.torch.decode import read_rgb, reduction_factor, resize_short, resized_shape  # noqa: E402
@@ -146,15 +147,20 @@ def test_bad_inputs(tmp_path):
 
     frames = pq.read_table(root / "frames.parquet")
     i = frames.schema.get_field_index("image_path")
-    pq.write_table(frames.set_column(i, frames.schema.field(i), pa.array([None, None], pa.string())),
-                   root / "frames.parquet")
+
+    def tamper(paths):  # a hand-edited frames.parquet, with the split made again for it
+        pq.write_table(frames.set_column(i, frames.schema.field(i), pa.array(paths, pa.string())),
+                       root / "frames.parquet")
+        write_split(root, "s", ["s1/00000", "s1/00001"], ["train", "test"], {}, overwrite=True)
+
+    tamper([None, None])
     with pytest.raises(LsiError, match="no image_path"):
         PoseDataset(root, "s", "train")
-    pq.write_table(frames.set_column(i, frames.schema.field(i), pa.array(["../x.png", "a.png"])),
-                   root / "frames.parquet")
-    with pytest.raises(SourceLayoutError, match="inside the dataset folder"):
+    tamper(["../x.png", "a.png"])
+    with pytest.raises(LsiError, match="inside the dataset folder"):
         PoseDataset(root, "s", "train")
     pq.write_table(frames, root / "frames.parquet")
+    write_split(root, "s", ["s1/00000", "s1/00001"], ["train", "test"], {}, overwrite=True)
     (root / "images" / "00000.png").write_bytes(b"not an image")
     with pytest.raises(SourceLayoutError):
         PoseDataset(root, "s", "train")[0]
@@ -175,7 +181,7 @@ def test_split_naming_unknown_images_is_an_error(tmp_path):
     t = pq.read_table(path)
     pq.write_table(t.set_column(0, "image_id", pa.array(["gone/1", "s1/00001"])).replace_schema_metadata(
         t.schema.metadata), path)
-    with pytest.raises(LsiError, match="does not have"):
+    with pytest.raises(LsiError, match="not in frames.parquet"):
         PoseDataset(root, "s", "train")
 
 

@@ -21,10 +21,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lsi_tools.core.io import read_dataset
+    from lsi_tools.core.checked import open_dataset
     from lsi_tools.torch.prepare import prepare
 
-    n = read_dataset(args.out).frames.num_rows
+    n = open_dataset(args.out).frames.num_rows
     with progress(args, "caching images", total=n) as tick:
         res = prepare(args.out, args.size, args.workers, on_done=tick)
     if not args.quiet:

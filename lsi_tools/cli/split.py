@@ -27,12 +27,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from lsi_tools import split as sp
+    from lsi_tools.core.checked import open_dataset
     from lsi_tools.core.errors import LsiError, OutputExistsError, UsageError
-    from lsi_tools.core.io import read_dataset, split_path, write_split
+    from lsi_tools.core.io import split_path, write_split
 
     if split_path(args.out, args.name).exists() and not args.overwrite:
         raise OutputExistsError(split_path(args.out, args.name))
-    ds = read_dataset(args.out)
+    ds = open_dataset(args.out)
     try:
         if args.mode == "official":
             res = sp.official_split(ds.frames, keep_ceiling=args.keep_ceiling)

@@ -1,67 +1,213 @@
-"""Temp-and-rename writing: every folder and file lsi writes is built beside its target and renamed into place,
-so a failure never leaves a half-written result."""
+"""Safe writing: every folder and file lsi writes is built beside its target and swapped into place.
+
+- **Atomic:** a target is built in a hidden temporary sibling ``.<name>.tmp-<pid>-<random>`` and renamed into
+  place when complete. A folder that already exists is replaced by an atomic exchange (Linux
+  ``renameat2(RENAME_EXCHANGE)``), so a reader sees the old or the new folder at every instant, never none;
+  where the exchange is unavailable it is renamed aside first. The old copy is removed only after the swap.
+- **Crash-safe:** temporary siblings carry the writer's pid; each write first removes the siblings of its
+  target whose writer is gone (killed with SIGKILL, power cut), so nothing accumulates.
+- **One writer per target:** ``.<name>.lock`` beside the target is held with ``flock`` while it is written;
+  a second writer fails at once naming the holder's pid. The kernel drops the lock when a process dies.
+- **No overlap:** ``refuse_overlap`` refuses a destination that is, contains or lies inside an input.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import errno
+import fcntl
+import glob
 import os
+import re
 import shutil
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from lsi_tools.core.errors import OutputExistsError
+from lsi_tools.core.errors import LsiError, OutputExistsError
+
+_TMP_RE = re.compile(r"\.tmp-(\d+)-[0-9a-f]{8}$")
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
 
 
 def _tmp_sibling(path: Path) -> Path:
     return path.parent / f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
 
 
-def _replace_dir(tmp: Path, out: Path, overwrite: bool) -> None:
-    if out.exists() or out.is_symlink():
-        if not overwrite:
-            raise OutputExistsError(out)
-        trash = _tmp_sibling(out)
-        os.replace(out, trash)
-        os.replace(tmp, out)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
-        os.replace(tmp, out)
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def remove_stale(path: Path) -> int:
+    """Remove temporary siblings of ``path`` left by writers that no longer run; returns how many."""
+    n = 0
+    for cand in glob.glob(os.path.join(glob.escape(str(path.parent)), f".{glob.escape(path.name)}.tmp-*")):
+        m = _TMP_RE.search(cand)
+        if m is None or _alive(int(m.group(1))):
+            continue
+        if os.path.isdir(cand) and not os.path.islink(cand):
+            shutil.rmtree(cand, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                os.unlink(cand)
+        n += 1
+    return n
 
 
 @contextmanager
-def atomic_file(path: str | Path) -> Iterator[Path]:
+def target_lock(path: Path) -> Iterator[None]:
+    """Hold ``.<name>.lock`` beside ``path`` (flock, exclusive, non-blocking) for the duration of a write.
+
+    The lock file is removed when the write ends (while still held); a writer that locked a file that was
+    removed meanwhile notices (the path no longer names its inode) and locks the new one instead."""
+    lock = path.parent / f".{path.name}.lock"
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+            os.close(fd)
+            raise LsiError(f"{path}: another lsi process (pid {holder}) is writing it; nothing done "
+                           "(run again when it has finished)") from None
+        try:
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)  # locked a file another writer removed: take the one that is there now
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lock)
+        os.close(fd)  # releases the lock
+
+
+def _libc_renameat2():  # type: ignore[no-untyped-def]
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_RENAMEAT2 = _libc_renameat2()
+
+
+def exchange(a: Path, b: Path) -> bool:
+    """Swap two existing paths atomically; False where the system cannot (then nothing was changed)."""
+    if _RENAMEAT2 is None:
+        return False
+    if _RENAMEAT2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _replace_dir(tmp: Path, out: Path) -> None:
+    if not (out.exists() or out.is_symlink()):
+        os.rename(tmp, out)
+    elif out.is_dir() and not out.is_symlink() and exchange(tmp, out):
+        shutil.rmtree(tmp, ignore_errors=True)  # the old folder, now under the temporary name
+    else:
+        trash = _tmp_sibling(out)
+        os.rename(out, trash)
+        os.rename(tmp, out)
+        if trash.is_dir() and not trash.is_symlink():
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            trash.unlink(missing_ok=True)
+
+
+@contextmanager
+def atomic_file(path: str | Path, overwrite: bool = True, lock: bool = False) -> Iterator[Path]:
     """Yield a temporary sibling of ``path`` to write; it replaces ``path`` only when the block succeeds.
 
-    Callers decide about overwriting before they call (each has its own rule and message).
+    ``lock`` holds the target's lock and cleans stale siblings first (for user-facing targets: split files,
+    reports, models); caches that write thousands of files leave it off. ``overwrite=False`` refuses an
+    existing target, checked again under the lock.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_sibling(path)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with target_lock(path) if lock else contextlib.nullcontext():
+        if lock:
+            remove_stale(path)
+        if not overwrite and (path.exists() or path.is_symlink()):
+            raise OutputExistsError(path)
+        tmp = _tmp_sibling(path)
+        try:
+            yield tmp
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
 
 
 @contextmanager
 def atomic_dir(out: str | Path, overwrite: bool = False) -> Iterator[Path]:
-    """Build a folder in a temporary sibling and rename it into place only when the block succeeds.
+    """Build a folder in a temporary sibling and swap it into place only when the block succeeds.
 
-    Refuses an existing ``out`` up front unless ``overwrite``; on any failure the temporary folder is removed
-    and ``out`` is left as it was. Every folder lsi writes (datasets, exports, captures) goes through here.
+    Refuses an existing ``out`` unless ``overwrite`` (checked before and again under the target's lock); on
+    any failure the temporary folder is removed and ``out`` is left as it was. Every folder lsi writes
+    (datasets, exports, captures) goes through here.
     """
     out = Path(out)
     if (out.exists() or out.is_symlink()) and not overwrite:
         raise OutputExistsError(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_sibling(out)
-    tmp.mkdir()
-    try:
-        yield tmp
-        _replace_dir(tmp, out, overwrite)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    with target_lock(out):
+        remove_stale(out)
+        if (out.exists() or out.is_symlink()) and not overwrite:
+            raise OutputExistsError(out)
+        if out.exists() and not out.is_dir():
+            raise LsiError(f"{out}: exists and is not a folder; refusing to replace a file with a folder")
+        tmp = _tmp_sibling(out)
+        tmp.mkdir()
+        try:
+            yield tmp
+            _replace_dir(tmp, out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+
+def _real(p: str | Path) -> Path:
+    return Path(os.path.realpath(p))
+
+
+def refuse_overlap(dest: str | Path, inputs: Iterable[str | Path], roots: Iterable[str | Path] = (),
+                   what: str = "the destination") -> None:
+    """Refuse (LsiError naming both paths) a ``dest`` that is, contains or lies inside any of ``inputs``, or
+    that is or contains any of ``roots`` (folders whose files are read, but inside which writing is fine)."""
+    d = _real(dest)
+    for raw in inputs:
+        r = _real(raw)
+        if d == r or r.is_relative_to(d) or d.is_relative_to(r):
+            rel = "is" if d == r else ("contains" if r.is_relative_to(d) else "lies inside")
+            raise LsiError(f"{dest}: {what} {rel} the input {raw}; choose a destination apart from the inputs "
+                           "(nothing was written, nothing deleted)")
+    for raw in roots:
+        r = _real(raw)
+        if d == r or r.is_relative_to(d):
+            raise LsiError(f"{dest}: {what} {'is' if d == r else 'contains'} the dataset {raw} it reads; choose "
+                           "a destination apart from it (nothing was written, nothing deleted)")

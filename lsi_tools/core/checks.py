@@ -8,6 +8,7 @@ messages name the row and the image_id so a user can find the culprit.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -94,12 +95,20 @@ def check_frames(frames: pa.Table) -> list[Finding]:
         dup_vals = [v["values"].as_py() for v in counts if v["counts"].as_py() > 1]
         dup_rows = np.flatnonzero(np.isin(ids, dup_vals))
         out.append(rows_finding("error", "duplicate-image-id", "duplicate image_id", dup_rows, ids))
-    for name, lo, hi in (("lat", -90.0, 90.0), ("lon", -180.0, 180.0)):
-        v = frames.column(name).to_numpy(zero_copy_only=False).astype(float)
-        have = ~np.isnan(v)
+    for name, lo, hi in (("lat", -90.0, 90.0), ("lon", -180.0, 180.0), ("geo_height", -np.inf, np.inf)):
+        col = frames.column(name)
+        v = col.to_numpy(zero_copy_only=False).astype(float)
+        have = ~col.is_null().to_numpy(zero_copy_only=False)  # null = not geo-referenced; NaN = broken
         bad = have & ~((v >= lo) & (v <= hi))
         if bad.any():
-            out.append(rows_finding("error", f"bad-{name}", f"{name} outside [{lo}, {hi}]", bad, ids))
+            out.append(rows_finding("error", f"bad-{name}", f"{name} not finite or outside [{lo}, {hi}]", bad,
+                                    ids))
+    for name in ("image_path", "depth_path"):
+        vals = frames.column(name).to_numpy(zero_copy_only=False)
+        bad = np.array([v is not None and path_escapes(v) for v in vals], dtype=bool) if len(vals) else vals
+        if bad.any():
+            out.append(rows_finding("error", f"{name.replace('_', '-')}-outside",
+                                    f"{name} not a relative path inside the dataset folder", bad, ids))
     for name in ("width", "height"):
         v = frames.column(name).to_numpy(zero_copy_only=False).astype(float)
         bad = ~np.isnan(v) & (v <= 0)
@@ -108,19 +117,48 @@ def check_frames(frames: pa.Table) -> list[Finding]:
     return out
 
 
-def check_manifest(manifest: dict[str, Any]) -> list[Finding]:
+def path_escapes(rel: str) -> bool:
+    """Lexical test (links into a source tree are allowed, so no resolve()): absolute, climbing out, or NUL."""
+    norm = os.path.normpath(rel)
+    return (not rel or "\x00" in rel or os.path.isabs(rel) or norm == ".." or norm.startswith(".." + os.sep)
+            or norm == ".")
+
+
+_JSON_TYPES = {"string": str, "object": dict, "array": list, "null": type(None)}
+
+
+def check_manifest(manifest: Any) -> list[Finding]:
+    """Required keys present, each value of its JSON type, the schema's major version."""
+    if not isinstance(manifest, dict):
+        return [Finding("error", "manifest-type", f"dataset.json: expected a JSON object, found "
+                                                  f"{type(manifest).__name__}")]
     out = []
-    for key, _typ, required, _doc in MANIFEST_FIELDS:
-        if required and key not in manifest:
-            out.append(Finding("error", "manifest-key", f"dataset.json: required key {key!r} is missing"))
+    for key, typ, required, _doc in MANIFEST_FIELDS:
+        if key not in manifest:
+            if required:
+                out.append(Finding("error", "manifest-key", f"dataset.json: required key {key!r} is missing"))
+            continue
+        kinds = tuple(_JSON_TYPES[k] for k in typ.split("|"))
+        if not isinstance(manifest[key], kinds):
+            out.append(Finding("error", "manifest-value", f"dataset.json: {key!r} should be {typ}, found "
+                                                          f"{type(manifest[key]).__name__}"))
     version = manifest.get("schema_version")
-    if version is not None and str(version).split(".")[0] != SCHEMA_VERSION.split(".")[0]:
+    if isinstance(version, str) and version.split(".")[0] != SCHEMA_VERSION.split(".")[0]:
         out.append(Finding("error", "schema-version",
                            f"dataset.json: schema_version {version!r}, this tool reads {SCHEMA_VERSION}"))
     return out
 
 
 def check_split_table(table: pa.Table, frames: pa.Table | None) -> list[str]:
+    """A split table: string columns image_id and split, unique ids, known labels, ids that are frames."""
+    for col in ("image_id", "split"):
+        if col not in table.column_names:
+            return [f"no column {col!r} (columns: {', '.join(table.column_names) or 'none'}): not an lsi split"]
+        if not pa.types.is_string(table.schema.field(col).type) and not pa.types.is_large_string(
+                table.schema.field(col).type):
+            return [f"column {col!r} has type {table.schema.field(col).type}, expected string"]
+        if table.column(col).null_count:
+            return [f"column {col!r} has {table.column(col).null_count} null value(s)"]
     problems = []
     ids = table.column("image_id")
     if len(pc.unique(ids)) != len(ids):

@@ -13,11 +13,13 @@ a failure never leaves a half-written dataset. Nothing is replaced unless ``over
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import itertools
 import json
 import os
 import shutil
 import sys
+from argparse import ArgumentTypeError
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +33,9 @@ import pyarrow.parquet as pq
 from lsi_tools.core.atomic import atomic_dir, atomic_file
 from lsi_tools.core.checks import check_frames, check_manifest, check_split_table
 from lsi_tools.core.errors import LsiError, OutputExistsError, SourceLayoutError, UsageError, ValidationError
+from lsi_tools.core.intrinsics import check_intrinsics
 from lsi_tools.core.schema import POSE_CONVENTION, SCHEMA_VERSION, frame_schema, split_schema
+from lsi_tools.core.values import safe_name
 from lsi_tools.core.version import __version__
 
 MANIFEST = "dataset.json"
@@ -123,10 +127,12 @@ def write_dataset(out: str | Path, frames: pa.Table, manifest: dict[str, Any], *
     frames = frames.cast(frame_schema())
     n_images = 0 if images is None or images.mode == "none" else len(images.sources)
     manifest = complete_manifest(manifest, frames, images.mode if images else "none", n_images, command)
-    problems = [f.message for f in check_frames(frames) if f.level == "error"]
+    problems = [f.message for f in check_frames(frames) + check_intrinsics(frames) if f.level == "error"]
     problems += [f.message for f in check_manifest(manifest) if f.level == "error"]
-    if problems:
-        raise ValidationError(problems)
+    if not frames.num_rows:
+        problems.insert(0, "the source gave no frames at all (an empty dataset is of no use: nothing written)")
+    if problems:  # the table is not written yet: say so, so "row N" is not looked for in a file
+        raise ValidationError([p.replace("frames.parquet:", "converted frames (not written):", 1) for p in problems])
     with atomic_dir(out, overwrite) as tmp:
         if images is not None:
             _transfer_images(tmp, images)
@@ -154,8 +160,10 @@ def read_dataset(root: str | Path) -> Dataset:
 
 # --------------------------------------------------------------------------- splits
 def split_path(root: str | Path, name: str) -> Path:
-    if not name or "/" in name or "\\" in name or name.startswith("."):
-        raise UsageError(f"bad split name {name!r}: use letters, digits, '-', '_' and '.'")
+    try:
+        safe_name(name)
+    except ArgumentTypeError as e:
+        raise UsageError(f"bad split name {name!r}: {e}") from None
     return Path(root) / SPLITS / f"{name}.parquet"
 
 
@@ -166,6 +174,9 @@ def write_split(root: str | Path, name: str, image_ids: Sequence[str] | np.ndarr
     path = split_path(root, name)
     if path.exists() and not overwrite:
         raise OutputExistsError(path)
+    if not Path(root, FRAMES).is_file():
+        raise SourceLayoutError(Path(root, FRAMES), None, "the dataset the split belongs to", "no such file")
+    info = {**info, "dataset": {"frames_sha256": file_sha256(Path(root, FRAMES))}}
     table = pa.Table.from_arrays([pa.array(image_ids, pa.string()), pa.array(split, pa.string())],
                                  schema=split_schema())
     problems = check_split_table(table, frames)
@@ -173,9 +184,18 @@ def write_split(root: str | Path, name: str, image_ids: Sequence[str] | np.ndarr
         raise ValidationError([f"split {name!r}: {p}" for p in problems])
     meta = {"lsi_split": json.dumps({"name": name, **info}, sort_keys=False)}
     table = table.replace_schema_metadata(meta)
-    with atomic_file(path) as tmp:
+    with atomic_file(path, overwrite=overwrite, lock=True) as tmp:
         pq.write_table(table, tmp)
     return path
+
+
+def file_sha256(path: Path) -> str:
+    """Hex SHA-256 of a file (4 MiB blocks): a split records the frames.parquet it was made for."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 22), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def read_split(root: str | Path, name: str) -> tuple[pa.Table, dict[str, Any]]:

@@ -24,8 +24,9 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import torch
 
+from lsi_tools.core.checked import open_dataset, open_split
 from lsi_tools.core.errors import LsiError
-from lsi_tools.core.io import FRAMES, read_dataset, read_split
+from lsi_tools.core.io import FRAMES
 from lsi_tools.core.schema import pose_arrays
 from lsi_tools.torch.decode import read_rgb, resize_short, upright
 from lsi_tools.torch.prepare import cached_path, relative_inside
@@ -91,8 +92,8 @@ class PoseDataset(torch.utils.data.Dataset):
                  decode_size: int | None = 256, upright: bool = True, use_cache: bool = True,
                  ids: Sequence[str] | None = None) -> None:
         self.root = Path(root)
-        ds = read_dataset(self.root)
-        split_table, self.split_info = read_split(self.root, split_name)
+        ds = open_dataset(self.root)
+        split_table, self.split_info = open_split(ds, split_name)
         self.split_name = split_name
         self.parts = (split,) if isinstance(split, str) else tuple(split)
         used = set(split_table.column("split").to_pylist())

@@ -17,8 +17,8 @@ import numpy as np
 import pyarrow as pa
 import torch
 
+from lsi_tools.core.checked import open_dataset, open_split
 from lsi_tools.core.errors import LsiError
-from lsi_tools.core.io import read_dataset, read_split
 from lsi_tools.core.schema import column_array, pose_arrays
 from lsi_tools.torch.dataset import select_split
 from lsi_tools.torch.features import cached_features, load_backbone
@@ -85,8 +85,9 @@ def evaluate(root: str | Path, split_name: str, model_path: str | Path,
         raise LsiError(f"{model_path}: trained on split {meta['split']!r}; testing it on {split_name!r} could "
                        "count its training images as test images")
     cfg = TrainConfig.from_dict(meta["config"])
-    frames = read_dataset(root).frames
-    split_table, _ = read_split(root, split_name)
+    ds = open_dataset(root)
+    frames = ds.frames
+    split_table, _ = open_split(ds, split_name)
     rows_tr = select_split(frames, split_table, ["train"])
     rows_te = select_split(frames, split_table, ["test"])
     if len(rows_te) == 0:

@@ -19,8 +19,9 @@ import cv2
 import numpy as np
 
 from lsi_tools.core.atomic import atomic_file
+from lsi_tools.core.checked import open_dataset
 from lsi_tools.core.errors import LsiError, SourceLayoutError
-from lsi_tools.core.io import FRAMES, read_dataset
+from lsi_tools.core.io import FRAMES
 
 CACHE = "cache"
 INDEX = "cache.json"
@@ -75,7 +76,7 @@ def prepare(root: str | Path, size: int = 256, workers: int | None = None,
     if size < 1:
         raise LsiError(f"--size must be positive, got {size}")
     root = Path(root)
-    frames = read_dataset(root).frames
+    frames = open_dataset(root).frames
     paths = frames.column("image_path").to_pylist()
     ids = frames.column("image_id").to_pylist()
     if all(p is None for p in paths):

@@ -21,8 +21,8 @@ import pyarrow as pa
 import torch
 
 from lsi_tools.core.atomic import atomic_file
+from lsi_tools.core.checked import open_dataset, open_split
 from lsi_tools.core.errors import LsiError, OutputExistsError
-from lsi_tools.core.io import read_dataset, read_split
 from lsi_tools.core.schema import pose_arrays
 from lsi_tools.torch.dataset import pose_stats, select_split
 from lsi_tools.torch.features import BACKBONE, cached_features, load_backbone
@@ -185,8 +185,8 @@ def train_regressor(root: str | Path, split_name: str, cfg: TrainConfig = TrainC
     """Features of the split's train images (cached), a validation part carved from them, and training."""
     t0 = time.perf_counter()
     root = Path(root)
-    ds = read_dataset(root)
-    split_table, info = read_split(root, split_name)
+    ds = open_dataset(root)
+    split_table, info = open_split(ds, split_name)
     stats = pose_stats(ds.frames, split_table)
     params = info.get("params", {})
     gap = cfg.val_min_gap if cfg.val_min_gap is not None else float(params.get("min_gap_m", 0.0))

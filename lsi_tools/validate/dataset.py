@@ -11,26 +11,19 @@ inside the image) and one model and size per camera_id within a sequence. With a
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
-from lsi_tools.core.checks import Finding, check_frames, check_manifest, rows_finding
+from lsi_tools.core.checks import Finding, check_frames, check_manifest, path_escapes, rows_finding
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.imagesize import image_size
 from lsi_tools.core.io import read_dataset
 from lsi_tools.validate.cameras import check_cameras, check_intrinsics
 from lsi_tools.validate.findings import Report
 from lsi_tools.validate.split_checks import map_plot, overview_section, split_and_leakage
-
-
-def _escapes(rel: str) -> bool:
-    """Lexical test (links into a source tree are allowed, so no resolve()): absolute or climbing out."""
-    norm = os.path.normpath(rel)
-    return os.path.isabs(rel) or norm == ".." or norm.startswith(".." + os.sep)
 
 
 def check_images(frames: pa.Table, manifest: dict[str, Any], root: Path) -> list[Finding]:
@@ -55,7 +48,6 @@ def check_images(frames: pa.Table, manifest: dict[str, Any], root: Path) -> list
                    for r, (iw, ih) in sizes.items()
                    if not (np.isnan(w[r]) or np.isnan(h[r])) and (iw, ih) != (w[r], h[r])]
     out = _file_findings(bad, ids, {
-        "outside": ("image-path-outside", "image_path outside the dataset folder"),
         "missing": ("missing-image", "image file missing"),
         "unreadable": ("unreadable-image", "image header unreadable"),
         "size": ("image-size-mismatch", "image size differs from width/height")})
@@ -68,7 +60,6 @@ def check_depth(frames: pa.Table, root: Path) -> list[Finding]:
     """Depth maps named in depth_path must stay inside the folder, exist and have a readable header."""
     bad, _ = _file_problems(frames.column("depth_path").to_numpy(zero_copy_only=False), root)
     return _file_findings(bad, frames.column("image_id").to_numpy(zero_copy_only=False), {
-        "outside": ("depth-path-outside", "depth_path outside the dataset folder"),
         "missing": ("missing-depth", "depth file missing"),
         "unreadable": ("unreadable-depth", "depth header unreadable")})
 
@@ -83,7 +74,7 @@ def _file_problems(vals: np.ndarray, root: Path) -> tuple[dict[str, list[tuple[i
     for r, p in enumerate(vals):
         if p is None:
             continue
-        if _escapes(p):
+        if path_escapes(p):
             bad["outside"].append((r, p))
         elif not (root / p).is_file():
             bad["missing"].append((r, p))

@@ -1,0 +1,48 @@
+"""The checked way in: every command that uses a dataset (split, export, prepare, train, evaluate) reads it
+here, so a broken or foreign file is refused with its name before any work, never half-used.
+
+``open_dataset`` = ``read_dataset`` + the manifest's keys and types + the frame table's schema and values
+(the same checks that make ``lsi validate`` fail). ``open_split`` = ``read_split`` + a split table of string
+ids and known labels, every id a frame, and the frames.parquet it was made for (its recorded checksum).
+``lsi validate`` itself reads without these checks: it reports them instead.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+from lsi_tools.core.checks import check_frames, check_manifest, check_split_table
+from lsi_tools.core.errors import LsiError, ValidationError
+from lsi_tools.core.intrinsics import check_intrinsics
+from lsi_tools.core.io import FRAMES, Dataset, file_sha256, read_dataset, read_split
+
+
+def open_dataset(root: str | Path) -> Dataset:
+    """The dataset at ``root``, refused (ValidationError naming the folder) if its manifest or frames are broken."""
+    ds = read_dataset(root)
+    found = check_manifest(ds.manifest)
+    if not any(f.level == "error" for f in found):
+        found += check_frames(ds.frames)
+        if not any(f.code in ("missing-column", "column-type") for f in found):
+            found += check_intrinsics(ds.frames)
+    problems = [f"{ds.root}/{f.message}" for f in found if f.level == "error"]
+    if problems:
+        raise ValidationError([*problems, f"{ds.root}: not a valid dataset (see 'lsi validate {ds.root}')"])
+    return ds
+
+
+def open_split(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any]]:
+    """Split ``name`` of ``ds``: refused if foreign, broken, naming unknown images, or made for other frames."""
+    table, info = read_split(ds.root, name)
+    where = f"{ds.root}/splits/{name}.parquet"
+    problems = check_split_table(table, ds.frames)
+    if problems:
+        raise ValidationError([f"{where}: {p}" for p in problems])
+    made_for = (info.get("dataset") or {}).get("frames_sha256") if isinstance(info, dict) else None
+    if made_for is not None and made_for != file_sha256(Path(ds.root, FRAMES)):
+        raise LsiError(f"{where}: made for another frames.parquet than the one in {ds.root} (converted again "
+                       f"since?); make the split again with 'lsi split {ds.root} --name {name} ...'")
+    return table, info
