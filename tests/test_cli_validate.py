@@ -9,7 +9,6 @@ import sys
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
-import pytest
 from frames_factory import grid_frames, minimal_manifest
 
 from lsi_tools.cli import main
@@ -109,9 +108,7 @@ def test_schema_json_command(capsys):
 
 
 def test_bad_usage_exits_2():
-    with pytest.raises(SystemExit) as e:
-        main(["split", "x", "--mode", "nonsense", "--name", "a"])
-    assert e.value.code == 2
+    assert main(["split", "x", "--mode", "nonsense", "--name", "a"]) == 2
 
 
 def test_console_script_help_runs():
@@ -156,9 +153,7 @@ def test_every_command_has_working_help(capsys):
     assert {"convert navvis-indoor", "convert cambridge", "convert 7scenes", "convert rig", "split", "validate",
             "export", "schema", "demo", "synth"} <= names
     for prefix in prefixes:
-        with pytest.raises(SystemExit) as e:
-            main([*prefix, "--help"])
-        assert e.value.code == 0, prefix
+        assert main([*prefix, "--help"]) == 0, prefix
         assert "usage: lsi" in capsys.readouterr().out
 
 

@@ -46,7 +46,7 @@ def test_world_from_cam_with_centre_is_taken_as_is(tmp_path):
 
 def test_cam_from_world_translation_is_inverted(tmp_path):
     # cam_from_world: 90 deg about z, t = (1, 0, 0). By hand: R_wc = Rz(-90), centre = -R_wc t = -(0, -1, 0).
-    f = write_csv(tmp_path / "p.csv", "qw,qx,qy,qz,tx,ty,tz,image,split",
+    f = write_csv(tmp_path / "src" / "p.csv", "qw,qx,qy,qz,tx,ty,tz,image,split",
                   [f"{C!r},0,0,{S!r},1,0,0,x.png,test"])
     assert convert("csv", f, tmp_path / "out", "--rotation", "cam_from_world").code == 0
     ds, q, t = frames(tmp_path / "out")
@@ -56,7 +56,7 @@ def test_cam_from_world_translation_is_inverted(tmp_path):
 
 
 def test_cam_from_world_with_centre_keeps_the_centre(tmp_path):
-    f = write_csv(tmp_path / "p.csv", "image,qw,qx,qy,qz,cx,cy,cz,camera,sequence",
+    f = write_csv(tmp_path / "src" / "p.csv", "image,qw,qx,qy,qz,cx,cy,cz,camera,sequence",
                   [f"x.png,{C!r},0,0,{S!r},4,5,6,left,run1"])
     assert convert("csv", f, tmp_path / "out", "--rotation", "cam_from_world").code == 0
     ds, q, t = frames(tmp_path / "out")
@@ -101,6 +101,6 @@ def test_bad_input_exit_1_names_file_and_line(tmp_path, header, rows, where, tex
 
 
 def test_rotation_must_be_named(tmp_path):
-    f = write_csv(tmp_path / "p.csv", HEAD, ["x.png,1,0,0,0,0,0,0"])
+    f = write_csv(tmp_path / "src" / "p.csv", HEAD, ["x.png,1,0,0,0,0,0,0"])
     res = convert("csv", f, tmp_path / "out")
     assert res.code == 2 and "--rotation" in res.err and not (tmp_path / "out").exists()

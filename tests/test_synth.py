@@ -271,9 +271,7 @@ def test_refuses_to_overwrite_and_bad_sizes(tmp_path, capsys):
         synthesize(tmp_path / "y", locations=1, image_size=(12, 16))
     assert main(["synth", str(dest), "--locations", "1", "--image-size", "16x12"]) == 1
     assert "already exists" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as e:
-        main(["synth", str(dest), "--image-size", "16by12"])
-    assert e.value.code == 2
+    assert main(["synth", str(dest), "--image-size", "16by12"]) == 2
     assert main(["synth", str(dest), "--locations", "1", "--image-size", "16x12", "--overwrite", "-q"]) == 0
     assert not (dest / "keep").exists() and (dest / "ground_truth.parquet").is_file()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no temporary left behind

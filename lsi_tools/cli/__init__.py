@@ -10,12 +10,18 @@ from __future__ import annotations
 
 import argparse
 import importlib
-from collections.abc import Sequence
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 from rich.markup import escape
 
 from lsi_tools import __version__
 from lsi_tools.cli._console import err
+from lsi_tools.cli._guard import check_destinations, normalise_argv, require_extras
 from lsi_tools.core.errors import LsiError, UsageError, ValidationError
 
 COMMAND_MODULES: tuple[str, ...] = (
@@ -38,14 +44,88 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(f"lsi_tools.cli.{name}").register(sub)
+    for leaf in _leaves(parser):
+        _add_common(leaf)
     return parser
+
+
+def _leaves(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    """The parsers that run a command (those without sub-commands of their own)."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        return [parser]
+    return [leaf for s in subs for p in dict.fromkeys(s.choices.values()) for leaf in _leaves(p)]
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    """-q and -v on every command."""
+    have = {o for a in p._actions for o in a.option_strings}
+    if "-q" not in have:
+        p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("-v", "--verbose", action="store_true", help="log what is read and written (to stderr)")
+
+
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP: unwinds like Ctrl-C, so every temporary file and folder is removed."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum: int, _frame: object) -> None:
+    raise Terminated(signum)
+
+
+@contextmanager
+def _signals_unwind() -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+@contextmanager
+def _logging(verbose: bool) -> Iterator[None]:
+    if not verbose:
+        yield
+        return
+    log = logging.getLogger("lsi_tools")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    log.addHandler(handler)
+    old = log.level
+    log.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(old)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    raw = list(sys.argv[1:] if argv is None else argv)
     try:
-        return int(args.func(args))
+        commands = [n for a in parser._actions if isinstance(a, argparse._SubParsersAction) for n in a.choices]
+        raw = normalise_argv(raw, commands)
+    except UsageError as e:
+        err.print(f"[red]error[/red]: {escape(str(e))}")
+        return 2
+    try:
+        args = parser.parse_args(raw)
+    except SystemExit as e:  # argparse has printed usage (exit 2) or --help / --version (exit 0)
+        return int(e.code or 0) if not isinstance(e.code, str) else 2
+    try:
+        with _signals_unwind(), _logging(getattr(args, "verbose", False)):
+            require_extras(args)
+            check_destinations(args)
+            return int(args.func(args))
     except ValidationError as e:
         for p in e.problems:
             err.print(f"[red]error[/red]: {escape(str(p))}")
@@ -56,6 +136,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LsiError as e:
         err.print(f"[red]error[/red]: {escape(str(e))}")
         return 1
+    except OSError as e:  # permission, disk full, name too long, a folder where a file is expected, ...
+        where = f"{e.filename}: " if e.filename else ""
+        err.print(f"[red]error[/red]: {escape(where + (e.strerror or str(e)))} (nothing was left half-written)")
+        return 1
     except KeyboardInterrupt:
-        err.print("interrupted")
+        err.print("interrupted (nothing was left half-written)")
         return 130
+    except Terminated as e:
+        err.print(f"terminated by {signal.Signals(e.signum).name} (nothing was left half-written)")
+        return 128 + e.signum

@@ -11,6 +11,25 @@ from pathlib import Path
 from typing import Any
 
 from lsi_tools.cli._console import escape, progress, say
+from lsi_tools.core.values import finite_float, int_in, non_empty, safe_name
+
+# Fields whose values become file or folder names or ids built into paths: one safe path component each.
+SAFE_NAME_FIELDS = {"scene", "sequence", "scenes", "scans", "ceiling_cameras"}
+
+
+def _value_type(f: dataclasses.Field, default_type: type | None) -> Any:  # type: ignore[type-arg]
+    """The argparse type of a converter option: the field's own, else a checked one from its default's type
+    (finite floats, non-empty strings, safe names), so NaN, inf or an empty name exits 2 naming the option."""
+    if f.metadata.get("type") is not None and f.metadata["type"] not in (str, float, int):
+        return f.metadata["type"]
+    kind = f.metadata.get("type") or default_type
+    if kind is float:
+        return finite_float
+    if kind is int:
+        return int_in(-(2**63), 2**63 - 1)
+    if kind is str or kind is None:
+        return safe_name if f.name in SAFE_NAME_FIELDS else non_empty
+    return kind
 
 
 def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
@@ -25,7 +44,7 @@ def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
         flag = meta.get("flag") or "--" + f.name.replace("_", "-")
         kw: dict[str, Any] = {"dest": f.name, "help": text}
         if meta.get("repeat"):
-            kw.update(action="append", metavar="ID", default=None)
+            kw.update(action="append", metavar="ID", default=None, type=_value_type(f, str))
         elif isinstance(f.default, bool):
             kw.update(action="store_true", default=f.default)
         elif f.default is dataclasses.MISSING:
@@ -33,8 +52,8 @@ def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
             if meta.get("choices"):
                 kw["choices"] = list(meta["choices"])
         else:
-            kw.update(default=f.default, type=meta.get("type") or (type(f.default) if f.default is not None
-                                                                     else str))
+            base = meta.get("type") or (type(f.default) if f.default is not None else str)
+            kw.update(default=f.default, type=base if base is Path else _value_type(f, base))
             if meta.get("choices"):
                 kw["choices"] = list(meta["choices"])
             kw["help"] += f" (default: {f.default})"

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from lsi_tools.cli._console import out
 from lsi_tools.cli.synth import add_capture_options
+from lsi_tools.core.values import int_in
 
 SPLITS = (("official", ["--mode", "official"]), ("spatial-2m", ["--mode", "spatial", "--min-gap", "2"]))
 TRAIN_SPLIT = "spatial-2m"  # the regressor is trained and tested where test is not a copy of train
@@ -30,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_capture_options(p)
     p.add_argument("--overwrite", action="store_true", help="replace results of an earlier demo in DIR")
     p.add_argument("--no-train", action="store_true", help="stop after the reports (no regressor)")
-    p.add_argument("--epochs", type=int, default=60, help="regressor training epochs (default 60)")
+    p.add_argument("--epochs", type=int_in(1, 100_000), default=60, help="regressor training epochs (default 60)")
     p.set_defaults(func=run)
 
 

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from lsi_tools.cli._console import out, progress
+from lsi_tools.core.values import int_in
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,8 +15,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "upright and scale its shorter side to --size; writes OUT/cache/images-SIZE/. "
                        "Files already there are kept, so an interrupted run resumes. Needs the [torch] extra.")
     p.add_argument("out", metavar="OUT", type=Path, help="dataset folder")
-    p.add_argument("--size", type=int, default=256, help="shorter side of the cached images (default 256)")
-    p.add_argument("--workers", type=int, default=None, help="parallel decoders (default: all cores)")
+    p.add_argument("--size", type=int_in(4, 8192), default=256, help="shorter side of the cached images (default 256)")
+    p.add_argument("--workers", type=int_in(1, 256), default=None, help="parallel decoders (default: all cores)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=run)
 

@@ -6,19 +6,20 @@ import argparse
 from pathlib import Path
 
 from lsi_tools.cli._console import err, escape, out
+from lsi_tools.core.values import fraction, int_in, non_negative_float, positive_float, safe_name
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("split", help="make a named train/test split by capture location")
     p.add_argument("out", metavar="OUT", type=Path)
-    p.add_argument("--name", required=True, help="split name (file splits/NAME.parquet)")
+    p.add_argument("--name", required=True, type=safe_name, help="split name (file splits/NAME.parquet)")
     p.add_argument("--mode", required=True, choices=["official", "random", "spatial"])
-    p.add_argument("--test-fraction", type=float, default=0.2, help="share of locations in test (default 0.2)")
-    p.add_argument("--min-gap", type=float, default=2.0,
+    p.add_argument("--test-fraction", type=fraction, default=0.2, help="share of locations in test (default 0.2)")
+    p.add_argument("--min-gap", type=non_negative_float, default=2.0,
                    help="spatial: metres between any train and any test location (default 2)")
-    p.add_argument("--region-size", type=float, default=None,
+    p.add_argument("--region-size", type=positive_float, default=None,
                    help="spatial: side of the square test regions in metres (default max(10, 5*min-gap))")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
     p.add_argument("--keep-ceiling", action="store_true", help="keep ceiling cameras in the split")
     p.add_argument("--overwrite", action="store_true", help="replace an existing split of that name")
     p.add_argument("-q", "--quiet", action="store_true")

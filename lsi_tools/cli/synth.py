@@ -6,26 +6,29 @@ import argparse
 from pathlib import Path
 
 from lsi_tools.cli._console import out, progress
+from lsi_tools.core.values import int_in
 
 DEFAULT_LOCATIONS = 80
 DEFAULT_SIZE = "320x240"
+MAX_SIDE = 4096
 
 
 def image_size(text: str) -> tuple[int, int]:
     """argparse type for 'WxH'."""
     parts = text.lower().split("x")
-    if len(parts) != 2 or not all(p.isdigit() and int(p) > 0 for p in parts):
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 320x240, got {text!r}")
+    if len(parts) != 2 or not all(p.isdigit() and 4 <= int(p) <= MAX_SIDE for p in parts):
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 320x240 (each 4..{MAX_SIDE}), got {text!r}")
     return int(parts[0]), int(parts[1])
 
 
 def add_capture_options(p: argparse.ArgumentParser) -> None:
     """The options shared by ``lsi synth`` and ``lsi demo``."""
-    p.add_argument("--locations", type=int, default=DEFAULT_LOCATIONS,
+    p.add_argument("--locations", type=int_in(1, 100_000), default=DEFAULT_LOCATIONS,
                    help=f"capture locations, about 1 m apart, 6 images each (default {DEFAULT_LOCATIONS})")
     p.add_argument("--image-size", type=image_size, default=image_size(DEFAULT_SIZE), metavar="WxH",
                    help=f"stored image size, landscape: images are stored sideways (default {DEFAULT_SIZE})")
-    p.add_argument("--seed", type=int, default=0, help="posters, doors and the trolley's wobble (default 0)")
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0,
+                   help="posters, doors and the trolley's wobble (default 0)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 from lsi_tools.cli._console import out, progress, say
+from lsi_tools.core.values import fraction, int_in, non_negative_float, positive_float, safe_name
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,21 +19,21 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "PoseLSTM-style head (or the PoseNet-style linear ablation) trained with Adam; the epoch "
                        "is chosen on a validation part carved from the TRAINING split by location.")
     p.add_argument("out", metavar="OUT", type=Path, help="dataset folder")
-    p.add_argument("--split", required=True, help="split name (splits/NAME.parquet)")
+    p.add_argument("--split", required=True, type=safe_name, help="split name (splits/NAME.parquet)")
     p.add_argument("--model", type=Path, default=None, help="model file (default OUT/models/SPLIT-HEAD.pt)")
     p.add_argument("--head", choices=["lstm", "linear"], default="lstm")
-    p.add_argument("--epochs", type=int, default=60)
-    p.add_argument("--batch-size", type=int, default=32)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--beta", type=float, default=1.0, help="quaternion weight in the loss (default 1)")
-    p.add_argument("--views", type=int, default=4, help="cached crops per training image (default 4)")
-    p.add_argument("--val-fraction", type=float, default=0.15, help="share of training locations to validate on")
-    p.add_argument("--val-min-gap", type=float, default=None,
+    p.add_argument("--epochs", type=int_in(1, 100_000), default=60)
+    p.add_argument("--batch-size", type=int_in(1, 65_536), default=32)
+    p.add_argument("--lr", type=positive_float, default=1e-3)
+    p.add_argument("--beta", type=non_negative_float, default=1.0, help="quaternion weight in the loss (default 1)")
+    p.add_argument("--views", type=int_in(1, 64), default=4, help="cached crops per training image (default 4)")
+    p.add_argument("--val-fraction", type=fraction, default=0.15, help="share of training locations to validate on")
+    p.add_argument("--val-min-gap", type=non_negative_float, default=None,
                    help="metres between fit and validation locations (default: the split's --min-gap)")
-    p.add_argument("--val-region-size", type=float, default=None,
+    p.add_argument("--val-region-size", type=positive_float, default=None,
                    help="size (m) of the validation regions (default: the split's region size)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=0, help="image-decoding workers for feature extraction")
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
+    p.add_argument("--workers", type=int_in(0, 256), default=0, help="image-decoding workers for feature extraction")
     p.add_argument("--overwrite", action="store_true", help="replace an existing model file")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=run_train)
@@ -41,13 +42,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "baselines", description="Writes a metrics JSON (medians and threshold shares) and, with "
                        "--report, adds a section to the validation report.")
     e.add_argument("out", metavar="OUT", type=Path, help="dataset folder")
-    e.add_argument("--split", required=True)
+    e.add_argument("--split", required=True, type=safe_name)
     e.add_argument("--model", required=True, type=Path, help="model file written by 'lsi train'")
     e.add_argument("--json", type=Path, default=None, help="metrics file (default: next to the model)")
     e.add_argument("--report", type=Path, default=None, metavar="JSON",
                    help="validation report JSON (from 'lsi validate --json') to add the section to")
     e.add_argument("--html", type=Path, default=None, help="with --report: the HTML page to re-render")
-    e.add_argument("--workers", type=int, default=0)
+    e.add_argument("--workers", type=int_in(0, 256), default=0)
     e.add_argument("--overwrite", action="store_true", help="replace an existing metrics file")
     e.add_argument("-q", "--quiet", action="store_true")
     e.set_defaults(func=run_evaluate)

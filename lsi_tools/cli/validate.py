@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from lsi_tools.cli._console import err, escape, out
+from lsi_tools.core.values import safe_name
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "its leakage (nearest training images, near-duplicates, pose-oracle and mean-pose "
                        "baselines) and a verdict. Exit 1 on errors; warnings do not fail.")
     p.add_argument("out", metavar="OUT", type=Path)
-    p.add_argument("--split", metavar="NAME", help="also check this named split and its leakage")
+    p.add_argument("--split", metavar="NAME", type=safe_name, help="also check this named split and its leakage")
     p.add_argument("--json", metavar="FILE", type=Path, help="write the report as JSON (the source of truth)")
     p.add_argument("--html", metavar="FILE", type=Path,
                    help="write the report as one self-contained HTML page with plots (needs matplotlib)")

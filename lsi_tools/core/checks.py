@@ -124,7 +124,7 @@ def path_escapes(rel: str) -> bool:
             or norm == ".")
 
 
-_JSON_TYPES = {"string": str, "object": dict, "array": list, "null": type(None)}
+_JSON_TYPES: dict[str, type] = {"string": str, "object": dict, "array": list, "null": type(None)}
 
 
 def check_manifest(manifest: Any) -> list[Finding]:

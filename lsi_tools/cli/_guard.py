@@ -1,0 +1,97 @@
+"""Checks the CLI makes before a command does any work: destinations apart from inputs, optional extras present,
+and command or format names read case-insensitively with a "did you mean"."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import difflib
+import importlib.util
+from collections.abc import Sequence
+from pathlib import Path
+
+from lsi_tools.core.atomic import refuse_overlap
+from lsi_tools.core.errors import MissingExtraError, UsageError
+
+DATASET_FILES = ("dataset.json", "frames.parquet", "splits", "images")
+# command -> modules it needs and the extra that brings them (checked before any work)
+EXTRAS = {"synth": [("open3d", "3d"), ("trimesh", "3d")], "demo": [("open3d", "3d"), ("trimesh", "3d")],
+          "train": [("torch", "torch"), ("cv2", "torch")], "evaluate": [("torch", "torch"), ("cv2", "torch")],
+          "prepare": [("torch", "torch"), ("cv2", "torch")]}
+
+
+def pick_name(given: str, known: Sequence[str], what: str) -> str:
+    """``given`` as one of ``known``, ignoring case; else a UsageError with the closest names."""
+    if given in known:
+        return given
+    by_lower = {k.lower(): k for k in known}
+    if given.lower() in by_lower:
+        return by_lower[given.lower()]
+    close = difflib.get_close_matches(given.lower(), list(by_lower), n=2, cutoff=0.6)
+    hint = f"; did you mean {' or '.join(repr(by_lower[c]) for c in close)}?" if close else ""
+    raise UsageError(f"unknown {what} {given!r} (expected one of {', '.join(known)}){hint}")
+
+
+def normalise_argv(argv: list[str], commands: Sequence[str]) -> list[str]:
+    """Command, converter and export-format names are case-insensitive; a near miss gets a suggestion."""
+    argv = list(argv)
+    if not argv or argv[0].startswith("-"):
+        return argv
+    argv[0] = pick_name(argv[0], commands, "command")
+    if argv[0] == "convert" and len(argv) > 1 and not argv[1].startswith("-"):
+        from lsi_tools.ingest import REGISTRY
+
+        argv[1] = pick_name(argv[1], list(REGISTRY), "format")
+    if argv[0] == "export":
+        for i, a in enumerate(argv[:-1]):
+            if a == "--format":
+                argv[i + 1] = argv[i + 1].lower()
+    return argv
+
+
+def require_extras(args: argparse.Namespace) -> None:
+    needs = list(EXTRAS.get(args.command, []))
+    if args.command == "validate" and getattr(args, "html", None) is not None:
+        needs.append(("matplotlib", "report"))
+    for module, extra in needs:
+        if importlib.util.find_spec(module) is None:
+            raise MissingExtraError(module, extra)
+
+
+def _dataset_inputs(root: Path) -> list[Path]:
+    return [root / f for f in DATASET_FILES]
+
+
+def _convert_inputs(args: argparse.Namespace) -> list[Path]:
+    from lsi_tools.ingest import REGISTRY
+
+    out = []
+    for f in dataclasses.fields(REGISTRY[args.format]):
+        v = getattr(args, f.name, None) if f.init else None
+        if isinstance(v, Path):
+            out.append(v)
+            if f.name in ("src", "images") and v.is_file():  # images are found relative to its folder
+                out.append(v.parent)
+    return out
+
+
+def check_destinations(args: argparse.Namespace) -> None:
+    """Refuse, before any work, a destination that would overwrite, contain or sit inside what is read."""
+    cmd = args.command
+    if cmd == "convert":
+        refuse_overlap(args.out, _convert_inputs(args), what="OUT")
+    elif cmd == "export":
+        refuse_overlap(args.dest, _dataset_inputs(args.out), roots=[args.out], what="DEST")
+    elif cmd == "validate":
+        targets = [p for p in (args.json, args.html) if p is not None]
+        for p in targets:
+            refuse_overlap(p, _dataset_inputs(args.out), roots=[args.out], what="the report file")
+        if len(targets) == 2 and Path(targets[0]).resolve() == Path(targets[1]).resolve():
+            raise UsageError("--json and --html name the same file")
+    elif cmd == "train" and args.model is not None:
+        refuse_overlap(args.model, _dataset_inputs(args.out), roots=[args.out], what="--model")
+    elif cmd == "evaluate":
+        inputs = [*_dataset_inputs(args.out), args.model]
+        for p in (args.json, args.report, args.html):
+            if p is not None:
+                refuse_overlap(p, inputs, roots=[args.out], what="the output file")
