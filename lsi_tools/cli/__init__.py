@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import re
 import signal
 import sys
 import threading
@@ -63,6 +64,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     if "-q" not in have:
         p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("-v", "--verbose", action="store_true", help="log what is read and written (to stderr)")
+
+
+_TMP = re.compile(r"/\.([^/]+)\.tmp-\d+-[0-9a-f]{8}")
 
 
 class Terminated(BaseException):
@@ -137,7 +141,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         err.print(f"[red]error[/red]: {escape(str(e))}")
         return 1
     except OSError as e:  # permission, disk full, name too long, a folder where a file is expected, ...
-        where = f"{e.filename}: " if e.filename else ""
+        path = e.filename2 or e.filename  # a failed rename names its destination second
+        where = _TMP.sub(r"/\1", str(path)) + ": " if path else ""  # the target, not its temporary twin
         err.print(f"[red]error[/red]: {escape(where + (e.strerror or str(e)))} (nothing was left half-written)")
         return 1
     except KeyboardInterrupt:

@@ -20,10 +20,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lsi_tools.core.io import read_dataset
+    from lsi_tools.core.checked import open_dataset
     from lsi_tools.export import export_dataset
 
-    written = export_dataset(read_dataset(args.out), args.format, args.dest, split=args.split,
+    written = export_dataset(open_dataset(args.out), args.format, args.dest, split=args.split,
                              overwrite=args.overwrite)
     for path in written:
         out.print(f"wrote {escape(str(path))}")

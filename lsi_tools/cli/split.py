@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
-from lsi_tools.cli._console import err, escape, out
+from lsi_tools.cli._console import err, escape, out, progress
 from lsi_tools.core.values import fraction, int_in, non_negative_float, positive_float, safe_name
 
 
@@ -27,14 +28,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from lsi_tools import split as sp
     from lsi_tools.core.checked import open_dataset
-    from lsi_tools.core.errors import LsiError, OutputExistsError, UsageError
-    from lsi_tools.core.io import split_path, write_split
+    from lsi_tools.core.errors import OutputExistsError
+    from lsi_tools.core.io import split_path
 
     if split_path(args.out, args.name).exists() and not args.overwrite:
         raise OutputExistsError(split_path(args.out, args.name))
-    ds = open_dataset(args.out)
+    with progress(args, f"splitting {args.out}") as tick:
+        ds = open_dataset(args.out)
+        res = _make(args, ds)
+        tick()
+    return _finish(args, ds, res)
+
+
+def _make(args: argparse.Namespace, ds: Any) -> Any:
+    from lsi_tools import split as sp
+    from lsi_tools.core.errors import LsiError, UsageError
+
     try:
         if args.mode == "official":
             res = sp.official_split(ds.frames, keep_ceiling=args.keep_ceiling)
@@ -47,6 +57,13 @@ def run(args: argparse.Namespace) -> int:
         raise
     except LsiError as e:  # name the dataset the split was asked of
         raise LsiError(f"{args.out}: {e}") from None
+    return res
+
+
+def _finish(args: argparse.Namespace, ds: Any, res: Any) -> int:
+    from lsi_tools.core.errors import LsiError
+    from lsi_tools.core.io import write_split
+
     got = res.info["achieved"]["locations"]
     for need in ("train", "test"):
         if not got.get(need):  # a split without one side is of no use to anyone: refuse to write it

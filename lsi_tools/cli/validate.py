@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lsi_tools.cli._console import err, escape, out
+from lsi_tools.cli._console import err, escape, out, progress
 from lsi_tools.core.values import safe_name
 
 
@@ -31,7 +31,9 @@ def run(args: argparse.Namespace) -> int:
     for path in (args.json, args.html):
         if path is not None:
             check_target(path, args.overwrite)  # before the work, not after it
-    report = validate_dataset(args.out, split=args.split)
+    with progress(args, f"validating {args.out}") as tick:
+        report = validate_dataset(args.out, split=args.split)
+        tick()
     style = {"error": "red", "warning": "yellow", "info": "cyan"}
     for f in report.findings:
         if f.level == "error" or not args.quiet:

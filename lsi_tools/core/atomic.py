@@ -18,6 +18,7 @@ import ctypes
 import errno
 import fcntl
 import glob
+import logging
 import os
 import re
 import shutil
@@ -28,6 +29,7 @@ from pathlib import Path
 
 from lsi_tools.core.errors import LsiError, OutputExistsError
 
+log = logging.getLogger(__name__)
 _TMP_RE = re.compile(r"\.tmp-(\d+)-[0-9a-f]{8}$")
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
@@ -61,6 +63,7 @@ def remove_stale(path: Path) -> int:
         else:
             with contextlib.suppress(OSError):
                 os.unlink(cand)
+        log.info("removed %s, left by writer pid %s that no longer runs", cand, m.group(1))
         n += 1
     return n
 
@@ -128,6 +131,7 @@ def _replace_dir(tmp: Path, out: Path) -> None:
     if not (out.exists() or out.is_symlink()):
         os.rename(tmp, out)
     elif out.is_dir() and not out.is_symlink() and exchange(tmp, out):
+        log.info("replaced %s (atomic exchange), removing the old copy", out)
         shutil.rmtree(tmp, ignore_errors=True)  # the old folder, now under the temporary name
     else:
         trash = _tmp_sibling(out)

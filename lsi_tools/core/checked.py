@@ -9,6 +9,7 @@ ids and known labels, every id a frame, and the frames.parquet it was made for (
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,8 @@ from lsi_tools.core.checks import check_frames, check_manifest, check_split_tabl
 from lsi_tools.core.errors import LsiError, ValidationError
 from lsi_tools.core.intrinsics import check_intrinsics
 from lsi_tools.core.io import FRAMES, Dataset, file_sha256, read_dataset, read_split
+
+log = logging.getLogger(__name__)
 
 
 def open_dataset(root: str | Path) -> Dataset:
@@ -31,6 +34,7 @@ def open_dataset(root: str | Path) -> Dataset:
     problems = [f"{ds.root}/{f.message}" for f in found if f.level == "error"]
     if problems:
         raise ValidationError([*problems, f"{ds.root}: not a valid dataset (see 'lsi validate {ds.root}')"])
+    log.info("read %s: %d frames (checked)", ds.root, ds.frames.num_rows)
     return ds
 
 
@@ -45,4 +49,5 @@ def open_split(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any]]:
     if made_for is not None and made_for != file_sha256(Path(ds.root, FRAMES)):
         raise LsiError(f"{where}: made for another frames.parquet than the one in {ds.root} (converted again "
                        f"since?); make the split again with 'lsi split {ds.root} --name {name} ...'")
+    log.info("read %s: %d images (checked)", where, table.num_rows)
     return table, info

@@ -16,6 +16,7 @@ import datetime as _dt
 import hashlib
 import itertools
 import json
+import logging
 import os
 import shutil
 import sys
@@ -37,6 +38,8 @@ from lsi_tools.core.intrinsics import check_intrinsics
 from lsi_tools.core.schema import POSE_CONVENTION, SCHEMA_VERSION, frame_schema, split_schema
 from lsi_tools.core.values import safe_name
 from lsi_tools.core.version import __version__
+
+log = logging.getLogger(__name__)
 
 MANIFEST = "dataset.json"
 FRAMES = "frames.parquet"
@@ -138,6 +141,7 @@ def write_dataset(out: str | Path, frames: pa.Table, manifest: dict[str, Any], *
             _transfer_images(tmp, images)
         pq.write_table(frames, tmp / FRAMES, compression="zstd")
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=False) + "\n")
+    log.info("wrote %s: %d frames, %d images (%s)", out, frames.num_rows, n_images, manifest["images"]["mode"])
     return Dataset(out, manifest, frames)
 
 
@@ -186,6 +190,7 @@ def write_split(root: str | Path, name: str, image_ids: Sequence[str] | np.ndarr
     table = table.replace_schema_metadata(meta)
     with atomic_file(path, overwrite=overwrite, lock=True) as tmp:
         pq.write_table(table, tmp)
+    log.info("wrote %s: %d images", path, table.num_rows)
     return path
 
 

@@ -9,6 +9,7 @@ image transfer and the atomic write happen once, in ``lsi_tools.core.io``.
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,8 @@ import pyarrow as pa
 from lsi_tools.core.errors import LsiError, SourceLayoutError
 from lsi_tools.core.io import Dataset, ImageTransfer, write_dataset
 from lsi_tools.core.schema import build_frames
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,7 @@ def scene_dirs(src: Path, requested: Sequence[str], known: Sequence[str], marker
 def run_conversion(conv: Converter, out: str | Path, *, images: str = "link", overwrite: bool = False,
                    command: str | None = None, on_chunk: Callable[[int], None] | None = None) -> Dataset:
     """Collect a converter's chunks, then validate and write OUT in one atomic step."""
+    log.info("converting with %s into %s", type(conv).__name__, out)
     tables: list[pa.Table] = []
     sources: list[Path | str | None] = []
     depth: list[Path | str | None] = []

@@ -119,6 +119,8 @@ def write_report(doc: dict[str, Any], json_path: str | Path | None = None, html_
 def check_target(path: str | Path, overwrite: bool) -> None:
     """A report file may be written at ``path``: its folder exists and it does not (unless overwrite)."""
     path = Path(path)
+    if path.is_dir():
+        raise LsiError(f"{path}: is a folder; give the report a file name")
     if path.exists() and not overwrite:
         raise OutputExistsError(path)
     if not path.parent.is_dir():

@@ -170,6 +170,12 @@ def _rig_rows(manifest: dict[str, Any]) -> list[list[Any]]:
 def split_and_leakage(report: Report, frames: pa.Table, root: Path, name: str) -> None:
     """Add the split's findings and section, then (if nothing is broken) the leakage section and verdict."""
     table, info = read_split(root, name)
+    unusable = [p for p in check_split_table(table, None) if "column" in p]
+    if unusable:  # not a split table at all: nothing below can read it
+        report.findings.append(Finding("error", "split-table", f"splits/{name}.parquet: {unusable[0]}"))
+        return
+    if not isinstance(info, dict):
+        info = {}
     found, section, plots, labels = check_split(frames, table, info, name)
     report.findings += found
     report.sections.append(section)

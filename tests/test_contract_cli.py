@@ -1,0 +1,196 @@
+"""The CLI contract under careless use: destinations that overlap inputs, bad option values, broken dataset
+files, OS errors. Every case: the exit code, one clear line, no traceback, inputs byte-identical after."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from frames_factory import grid_frames, minimal_manifest
+from kit import assert_refused, lsi, snapshot
+from navvis_fakes import tiny_release
+
+from lsi_tools.core import io
+
+
+@pytest.fixture
+def release(tmp_path):
+    return tiny_release(tmp_path / "src")
+
+
+@pytest.fixture
+def dataset(tmp_path):
+    ds = io.write_dataset(tmp_path / "ds", grid_frames(6, 2), minimal_manifest())
+    assert lsi("split", ds.root, "--name", "r", "--mode", "random", "--test-fraction", "0.34").code == 0
+    return ds.root
+
+
+# ----------------------------------------------------------------------------------------------- overlap
+@pytest.mark.parametrize("where", ["same", "parent", "inside"])
+def test_convert_never_writes_over_or_around_its_source(release, where):
+    out = {"same": release, "parent": release.parent, "inside": release / "out"}[where]
+    before = snapshot(release.parent)
+    res = lsi("convert", "navvis-indoor", release, out, "--images", "none", "--overwrite")
+    assert_refused(res, "nothing was written, nothing deleted")
+    assert snapshot(release.parent) == before
+
+
+def test_rig_out_may_not_be_the_folder_holding_its_inputs(tmp_path):
+    from rig_fakes import camera, two_sample_capture
+
+    paths = two_sample_capture(tmp_path / "cap", [camera("cam0")], [(0.5, "cam0", "a.png")])
+    before = snapshot(tmp_path / "cap")
+    res = lsi("convert", "rig", "--rig", paths["rig"], "--trajectory", paths["trajectory"], "--images",
+              paths["images"], tmp_path / "cap", "--overwrite")
+    assert_refused(res, "contains the input")
+    assert snapshot(tmp_path / "cap") == before
+
+
+@pytest.mark.parametrize("dest", ["root", "parent"])
+def test_export_never_replaces_the_dataset(dataset, dest):
+    target = dataset if dest == "root" else dataset.parent
+    before = snapshot(dataset)
+    assert_refused(lsi("export", dataset, "--format", "posenet", target, "--overwrite"), "nothing deleted")
+    assert snapshot(dataset) == before
+
+
+@pytest.mark.parametrize("flag, name", [("--json", "frames.parquet"), ("--html", "dataset.json"),
+                                        ("--json", "splits/r.parquet")])
+def test_validate_reports_never_replace_dataset_files(dataset, flag, name):
+    before = snapshot(dataset)
+    assert_refused(lsi("validate", dataset, flag, dataset / name, "--overwrite"), "the input")
+    assert snapshot(dataset) == before
+
+
+def test_a_report_inside_the_dataset_folder_is_fine(dataset):
+    assert lsi("validate", dataset, "--json", dataset / "report.json").code == 0
+    assert json.loads((dataset / "report.json").read_text())["ok"] is True
+
+
+# ----------------------------------------------------------------------------------------------- options
+@pytest.mark.parametrize("args, option", [
+    (["split", "{ds}", "--name", "x", "--mode", "random", "--seed", "-1"], "--seed"),
+    (["split", "{ds}", "--name", "x", "--mode", "spatial", "--region-size", "0"], "--region-size"),
+    (["split", "{ds}", "--name", "x", "--mode", "spatial", "--min-gap", "nan"], "--min-gap"),
+    (["split", "{ds}", "--name", "x", "--mode", "random", "--test-fraction", "1"], "--test-fraction"),
+    (["split", "{ds}", "--name", "x" * 300, "--mode", "random"], "--name"),
+    (["split", "{ds}", "--name", "", "--mode", "random"], "--name"),
+    (["validate", "{ds}", "--split", "../r"], "--split"),
+    (["convert", "navvis-indoor", "{ds}", "{tmp}/o", "--ceiling-elevation", "nan"], "--ceiling-elevation"),
+    (["convert", "navvis-indoor", "{ds}", "{tmp}/o", "--scene", ""], "--scene"),
+    (["convert", "rig", "--rig", "a", "--trajectory", "b", "--images", "c", "{tmp}/o", "--max-gap-ms", "inf"],
+     "--max-gap-ms"),
+    (["convert", "rig", "--rig", "a", "--trajectory", "b", "--images", "c", "{tmp}/o", "--sequence", "../../e"],
+     "--sequence"),
+    (["prepare", "{ds}", "--size", "100000"], "--size"),
+    (["train", "{ds}", "--split", "r", "--batch-size", "0"], "--batch-size"),
+    (["train", "{ds}", "--split", "r", "--lr", "nan"], "--lr"),
+    (["synth", "{tmp}/s", "--locations", "0"], "--locations"),
+    (["synth", "{tmp}/s", "--image-size", "0x0"], "--image-size"),
+])
+def test_bad_option_values_exit_2_naming_the_option(dataset, tmp_path, args, option):
+    before = snapshot(tmp_path)
+    res = lsi(*[a.format(ds=dataset, tmp=tmp_path) for a in args])
+    assert res.code == 2 and option in res.err and "Traceback" not in res.err, res.err
+    assert snapshot(tmp_path) == before
+
+
+def test_format_names_are_case_insensitive_with_a_suggestion(release, tmp_path):
+    assert lsi("convert", "NavVis-Indoor", release, tmp_path / "o", "-q").code == 0
+    res = lsi("convert", "navis-indoor", release, tmp_path / "p")
+    assert res.code == 2 and "did you mean 'navvis-indoor'" in res.err
+    res = lsi("valdiate", tmp_path / "o")
+    assert res.code == 2 and "did you mean 'validate'" in res.err
+
+
+# ----------------------------------------------------------------------------------------------- broken datasets
+def _break(root: Path, how: str) -> None:
+    t = pq.read_table(root / "frames.parquet")
+    if how == "missing-column":
+        pq.write_table(t.drop_columns(["camera_id"]), root / "frames.parquet")
+    elif how in ("nan-quaternion", "non-unit", "zero-quaternion"):
+        q = np.tile([1.0, 0, 0, 0], (t.num_rows, 1))
+        q[1] = {"nan-quaternion": [np.nan, 0, 0, 0], "non-unit": [2.0, 0, 0, 0], "zero-quaternion": [0.0] * 4}[how]
+        i = t.schema.get_field_index("world_from_cam_q")
+        col = pa.FixedSizeListArray.from_arrays(pa.array(q.ravel()), 4)
+        pq.write_table(t.set_column(i, t.schema.field(i), col), root / "frames.parquet")
+    elif how == "duplicate-id":
+        i = t.schema.get_field_index("image_id")
+        ids = t.column("image_id").to_pylist()
+        ids[1] = ids[0]
+        pq.write_table(t.set_column(i, t.schema.field(i), pa.array(ids)), root / "frames.parquet")
+    elif how == "manifest-list":
+        (root / "dataset.json").write_text("[]")
+    elif how == "manifest-wrong-types":
+        m = json.loads((root / "dataset.json").read_text())
+        m["source"] = "somewhere"
+        (root / "dataset.json").write_text(json.dumps(m))
+
+
+@pytest.mark.parametrize("how, text", [
+    ("missing-column", "column 'camera_id' is missing"), ("nan-quaternion", "NaN or infinite pose"),
+    ("non-unit", "non-unit quaternion"), ("zero-quaternion", "non-unit quaternion"),
+    ("duplicate-id", "duplicate image_id"), ("manifest-list", "expected a JSON object"),
+    ("manifest-wrong-types", "'source' should be object"),
+])
+@pytest.mark.parametrize("command", ["split", "export", "prepare", "train"])
+def test_commands_refuse_a_broken_dataset_before_any_work(dataset, tmp_path, how, text, command):
+    _break(dataset, how)
+    before = snapshot(tmp_path)
+    args = {"split": ["split", dataset, "--name", "new", "--mode", "random"],
+            "export": ["export", dataset, "--format", "tum", tmp_path / "exp", "--split", "r"],
+            "prepare": ["prepare", dataset], "train": ["train", dataset, "--split", "r", "--epochs", "1"]}[command]
+    res = lsi(*args)
+    assert res.code == 1 and text in res.err and "Traceback" not in res.err, res.err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_foreign_split_file_is_an_error_not_a_crash(dataset):
+    pq.write_table(pa.table({"a": [1, 2]}), dataset / "splits" / "f.parquet")
+    res = lsi("validate", dataset, "--split", "f")
+    assert res.code == 1 and "not an lsi split" in res.err and "Traceback" not in res.err, res.err
+    res = lsi("train", dataset, "--split", "f", "--epochs", "1")
+    assert_refused(res, "f.parquet", "not an lsi split")
+
+
+def test_a_split_made_for_other_frames_is_refused(dataset):
+    t = pq.read_table(dataset / "frames.parquet")
+    pq.write_table(t, dataset / "frames.parquet", compression="snappy")  # same rows, other bytes
+    assert_refused(lsi("train", dataset, "--split", "r", "--epochs", "1"), "made for another frames.parquet")
+
+
+# ----------------------------------------------------------------------------------------------- OS errors
+def test_json_report_that_is_a_folder(dataset, tmp_path):
+    (tmp_path / "rep").mkdir()
+    res = lsi("validate", dataset, "--json", tmp_path / "rep", "--overwrite", "-q")
+    assert_refused(res, f"{tmp_path / 'rep'}: is a folder")
+
+
+def test_splits_that_is_a_file(tmp_path):
+    ds = io.write_dataset(tmp_path / "ds", grid_frames(6, 2), minimal_manifest())
+    (ds.root / "splits").write_text("not a folder")
+    assert_refused(lsi("split", ds.root, "--name", "a", "--mode", "random"), "splits")
+
+
+def test_disk_full_leaves_nothing_behind(tmp_path):
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    if shutil.which("mount") is None or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root and mount rights)")
+    try:
+        src = tmp_path / "src" / "p.csv"
+        src.parent.mkdir()
+        rows = [f"s/{i}.png,1,0,0,0,{i * 0.37!r},{i * 1.3!r},{i * 0.1!r}" for i in range(20_000)]
+        src.write_text("image,qw,qx,qy,qz,cx,cy,cz\n" + "\n".join(rows) + "\n")
+        res = lsi("convert", "csv", src, mnt / "out", "--rotation", "world_from_cam")
+        assert_refused(res, "No space left")
+        assert [p.name for p in mnt.iterdir()] == []
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)
