@@ -98,8 +98,10 @@ def run_evaluate(args: argparse.Namespace) -> int:
         raise OutputExistsError(path)
     with progress(args, "backbone features") as tick:
         metrics = evaluate(args.out, args.split, args.model, workers=args.workers, on_image=tick)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(metrics, indent=2) + "\n")
+    from lsi_tools.core.atomic import atomic_file
+
+    with atomic_file(path, overwrite=args.overwrite, lock=True) as tmp:
+        tmp.write_text(json.dumps(metrics, indent=2) + "\n")
     if args.report is not None:
         from lsi_tools.validate.report import add_section
 

@@ -216,7 +216,7 @@ def save_model(path: str | Path, result: TrainResult, overwrite: bool = False) -
     path = Path(path)
     if path.exists() and not overwrite:
         raise OutputExistsError(path)
-    with atomic_file(path) as tmp:
+    with atomic_file(path, overwrite=overwrite, lock=True) as tmp:
         torch.save({"meta": result.meta, "state_dict": result.model.state_dict()}, tmp)
     return path
 

@@ -130,7 +130,7 @@ def check_target(path: str | Path, overwrite: bool) -> None:
 def _write_atomic(path: Path, text: str) -> None:
     from lsi_tools.core.atomic import atomic_file
 
-    with atomic_file(path) as tmp:
+    with atomic_file(path, lock=True) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
 
