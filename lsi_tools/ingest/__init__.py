@@ -5,6 +5,7 @@ from __future__ import annotations
 from lsi_tools.ingest.base import Converter, FrameChunk, run_conversion
 from lsi_tools.ingest.cambridge import Cambridge
 from lsi_tools.ingest.navvis import NavvisIndoor
+from lsi_tools.ingest.nvm import NvmModel
 from lsi_tools.ingest.posecsv import PoseCsv
 from lsi_tools.ingest.rig import RigCapture
 from lsi_tools.ingest.sevenscenes import SevenScenes
@@ -15,6 +16,7 @@ REGISTRY: dict[str, type] = {
     "7scenes": SevenScenes,
     "rig": RigCapture,
     "csv": PoseCsv,
+    "nvm": NvmModel,
 }
 
 __all__ = ["REGISTRY", "Converter", "FrameChunk", "run_conversion"]

@@ -34,6 +34,7 @@ from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import quat_canonical, quat_conjugate
 from lsi_tools.ingest.base import FrameChunk, option, scene_dirs
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, image_sizes, sha256_file, unit_quaternions
+from lsi_tools.ingest.readers.nvm import read_nvm_cameras
 from lsi_tools.ingest.readers.text import decode_lines, parse_number
 
 SCENES = ("GreatCourt", "KingsCollege", "OldHospital", "ShopFacade", "StMarysChurch", "Street")
@@ -82,30 +83,6 @@ def read_pose_list(path: Path, scene: SourceRoot) -> PoseList:
     arr = np.array(nums, dtype=np.float64).reshape(-1, 7)
     clean = scene.clean(names, lambda i: (path, linenos[i])).tolist()
     return PoseList(path, clean, arr[:, :3].copy(), arr[:, 3:].copy(), linenos)
-
-
-def read_nvm_cameras(path: Path) -> dict[str, tuple[float, float]]:
-    """{image name without extension: (focal, radial)} from the camera block of an NVM_V3 file."""
-    lines = decode_lines(path, path.read_bytes())
-    if not lines or not lines[0].startswith("NVM_V3"):
-        raise SourceLayoutError(path, 1, "the header 'NVM_V3'", repr(lines[0][:40]) if lines else "empty file")
-    if "FixedK" in lines[0]:
-        raise SourceLayoutError(path, 1, "per-image calibration (no FixedK)", "a FixedK calibration line")
-    k = 1
-    while k < len(lines) and not lines[k].strip():
-        k += 1
-    if k >= len(lines) or not lines[k].strip().isdigit():
-        raise SourceLayoutError(path, k + 1, "the camera count", repr(lines[k].strip()) if k < len(lines) else "EOF")
-    count = int(lines[k])
-    out: dict[str, tuple[float, float]] = {}
-    for n in range(k + 2, k + 2 + count):
-        toks = lines[n - 1].split() if n - 1 < len(lines) else []
-        if len(toks) != 11:
-            raise SourceLayoutError(path, n, "11 fields 'FILE f qw qx qy qz cx cy cz r 0'", f"{len(toks)} fields")
-        f = parse_number(toks[1], path, n, "the focal length")
-        r = parse_number(toks[9], path, n, "the radial distortion")
-        out[toks[0].rsplit(".", 1)[0]] = (f, r)
-    return out
 
 
 @dataclass(frozen=True)
