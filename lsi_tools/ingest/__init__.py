@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from lsi_tools.ingest.base import Converter, FrameChunk, run_conversion
 from lsi_tools.ingest.cambridge import Cambridge
+from lsi_tools.ingest.kapture import Kapture
 from lsi_tools.ingest.navvis import NavvisIndoor
 from lsi_tools.ingest.nvm import NvmModel
 from lsi_tools.ingest.posecsv import PoseCsv
@@ -17,6 +18,7 @@ REGISTRY: dict[str, type] = {
     "rig": RigCapture,
     "csv": PoseCsv,
     "nvm": NvmModel,
+    "kapture": Kapture,
 }
 
 __all__ = ["REGISTRY", "Converter", "FrameChunk", "run_conversion"]
