@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from lsi_tools.ingest.base import Converter, FrameChunk, run_conversion
 from lsi_tools.ingest.cambridge import Cambridge
+from lsi_tools.ingest.fourseasons import FourSeasons
 from lsi_tools.ingest.kapture import Kapture
 from lsi_tools.ingest.navvis import NavvisIndoor
 from lsi_tools.ingest.nvm import NvmModel
@@ -19,6 +20,7 @@ REGISTRY: dict[str, type] = {
     "csv": PoseCsv,
     "nvm": NvmModel,
     "kapture": Kapture,
+    "4seasons": FourSeasons,
 }
 
 __all__ = ["REGISTRY", "Converter", "FrameChunk", "run_conversion"]
