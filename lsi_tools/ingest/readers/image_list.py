@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.ingest.readers.rig_kapture import read_kapture_records
 from lsi_tools.ingest.readers.text_table import read_table, row_line
 
 
@@ -47,6 +48,9 @@ def read_image_list(path: Path) -> ImageList:
         return _read_euroc_lists(path, tuple(files))
     if not path.is_file():
         raise SourceLayoutError(path, None, "an image list file", "no such file")
+    if path.name == "records_camera.txt":  # kapture: timestamps in us, paths under records_data/
+        t, cam, rel, root = read_kapture_records(path)
+        return ImageList(t, cam, rel, root, (path,), np.zeros(len(t), np.int32), np.arange(len(t)))
     if path.name == "data.csv":
         return _read_euroc_lists(path.parent.parent, (path,))
     data = path.read_bytes()

@@ -170,18 +170,20 @@ def _refuse_repeats(path: Path, a: np.ndarray, b: np.ndarray, line: Callable[[in
     raise SourceLayoutError(path, line(second), what, f"{a[second]}, {b[second]} also at line {line(first)}")
 
 
-def read_rigs(path: Path, sensors: Sensors) -> Poses:
-    """sensor_from_rig rows; rig ids must not be sensor ids, members must be sensors, each in one rig."""
+def read_rigs(path: Path, sensors: Sensors | None) -> Poses:
+    """sensor_from_rig rows; rig ids must not be sensor ids, members must be sensors (of ``sensors`` when
+    given), each in one rig."""
     rigs = _poses(path, "'rig_id, sensor_id, qw, qx, qy, qz, tx, ty, tz' (kapture rigs.txt)", "ssfffffff")
     rig_ids = set(rigs.key.tolist())
-    clash = [i for i, rig in enumerate(rigs.key.tolist()) if rig in sensors.types]
+    types = sensors.types if sensors is not None else dict.fromkeys(rigs.device.tolist(), "camera")
+    clash = [i for i, rig in enumerate(rigs.key.tolist()) if rig in types]
     if clash:
         raise SourceLayoutError(path, rigs.line(clash[0]), "a rig id that is not a sensor id", repr(rigs.key[clash[0]]))
     for i, sid in enumerate(rigs.device.tolist()):
         if sid in rig_ids:
             raise SourceLayoutError(path, rigs.line(i), "a sensor of sensors.txt (nested rigs are not supported)",
                                     f"rig {sid!r}")
-        if sid not in sensors.types:
+        if sid not in types:
             raise SourceLayoutError(path, rigs.line(i), "a sensor id of sensors.txt", repr(sid))
     _refuse_repeats(path, np.zeros(len(rigs.key)), rigs.device, rigs.line, "each sensor in one rig, once")
     return rigs

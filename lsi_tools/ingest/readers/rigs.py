@@ -6,7 +6,8 @@ centre in the rig frame, metres), COLMAP model name and parameters where the sou
 camera's time offset (``t_trajectory = t_image + time_offset_ms / 1000``).
 
 One module per format: ``rig_lsi`` (the project's rig file, see converters/rig.md), ``rig_kalibr``
-(``camchain.yaml``), ``rig_colmap`` (``rig_config.json``); ``rig_model`` holds the ``Rig`` they return.
+(``camchain.yaml``), ``rig_colmap`` (``rig_config.json``), ``rig_kapture`` (kapture ``rigs.txt``, found by its
+'# kapture format' first line); ``rig_model`` holds the ``Rig`` they return.
 
 A rotation is accepted when it is within rounding of a rotation (quaternion |norm - 1| <= 1e-3, matrix
 entries within 1e-3 of the nearest rotation, det > 0) and is then made exact; anything else is refused with
@@ -23,12 +24,13 @@ from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.ingest.readers.lined import line_of, load_lined
 from lsi_tools.ingest.readers.rig_colmap import read_colmap_rig
 from lsi_tools.ingest.readers.rig_kalibr import read_kalibr_rig
+from lsi_tools.ingest.readers.rig_kapture import is_kapture_file, read_kapture_rig
 from lsi_tools.ingest.readers.rig_lsi import read_lsi_rig
 from lsi_tools.ingest.readers.rig_model import Rig, RigCamera
 
 __all__ = ["RIG_FORMATS", "Rig", "RigCamera", "detect_rig_format", "read_rig"]
 
-RIG_FORMATS = ("lsi", "kalibr", "colmap")
+RIG_FORMATS = ("lsi", "kalibr", "colmap", "kapture")
 
 
 def read_rig(path: Path, fmt: str = "auto", rig_frame: str = "auto") -> Rig:
@@ -36,6 +38,8 @@ def read_rig(path: Path, fmt: str = "auto", rig_frame: str = "auto") -> Rig:
     path = Path(path)
     if not path.is_file():
         raise SourceLayoutError(path, None, "a rig calibration file", "no such file")
+    if fmt == "kapture" or (fmt == "auto" and path.suffix == ".txt" and is_kapture_file(path)):
+        return read_kapture_rig(path, rig_frame)
     doc = load_lined(path)
     if fmt == "auto":
         fmt = detect_rig_format(path, doc)
