@@ -108,6 +108,15 @@ def test_gnss_poses_by_hand_in_enu_at_the_first_frame(tmp_path):
     assert ds.manifest["left_out"]["count"] == 4 and ds.manifest["left_out"]["frames"] == [IDS[1], IDS[3]]
 
 
+def test_a_gnss_header_without_hash_is_read_by_name_too(tmp_path):
+    rec = write_recording(tmp_path, HAND, images=False)
+    text = (rec / "GNSSPoses.txt").read_text().removeprefix("# ")
+    (rec / "GNSSPoses.txt").write_text(text)
+    assert convert("4seasons", rec, tmp_path / "out").code == 0
+    _, t = pose_arrays(read_dataset(tmp_path / "out").frames)
+    np.testing.assert_allclose(t[1], [20, 0, 0], atol=1e-6)
+
+
 def test_stereo_matrix_is_cam1_from_cam0(tmp_path):
     # cam1_from_cam0 t = (-0.3, -0.02, 0.01): cam1's centre in cam0 = (0.3, 0.02, -0.01)
     rec = write_recording(tmp_path, HAND[:1], stereo_t=(-0.3, -0.02, 0.01), images=False)
@@ -182,7 +191,7 @@ def edit(path: Path, old: str, new: str) -> None:
 R = "recording_2020-10-07_14-47-51"
 G0 = f"{IDS[0]},0.0,0.0,0.0,0.0,0.0,0.0,1.0"
 BAD = [  # (file under tmp_path, old, new, file:line, needle)
-    (f"{R}/GNSSPoses.txt", "quat_w", "quat_v", "GNSSPoses.txt:1", "header naming timestamp_ns"),
+    (f"{R}/GNSSPoses.txt", "quat_w", "quat_v", "GNSSPoses.txt:1", "a header naming timestamp_ns"),
     (f"{R}/GNSSPoses.txt", G0, f"{IDS[0]},0.0,0.0,0.0,0.0,0.0,0.0,0.0", "GNSSPoses.txt:2", "non-zero, finite"),
     (f"{R}/GNSSPoses.txt", G0, f"{IDS[0]},0.0,0.0,0.0,0.0,0.0,0.0,2.0", "GNSSPoses.txt:2", "a unit"),
     (f"{R}/GNSSPoses.txt", G0, f"{IDS[0]},nan,0.0,0.0,0.0,0.0,0.0,1.0", "GNSSPoses.txt:2", "a finite position"),

@@ -44,7 +44,9 @@ def test_pose_is_the_inverse_rotation_and_the_centre_and_intrinsics_from_the_hea
     assert ds.frames.column("params").to_pylist() == [[500, 32, 24, 0.01], [250.5, 15, 10, -0.25], None]
     assert ds.frames.column("camera_model").to_pylist() == ["SIMPLE_RADIAL", "SIMPLE_RADIAL", None]
     assert ds.frames.column("image_path").to_pylist() == ["images/db/1.jpg", "images/query/2.png", None]
-    assert any("1 of 3 images are absent (no size)" in n for n in ds.manifest["notes"])
+    assert ds.manifest["notes"] == ["warning: 1 of 3 images missing (poses kept; no size, so their intrinsics "
+                                    "are left null)"]
+    assert ds.manifest["intrinsics"]["frames"] == 2
 
 
 def test_images_folder_and_further_models_are_noted(tmp_path):
@@ -55,6 +57,18 @@ def test_images_folder_and_further_models_are_noted(tmp_path):
     ds = read_dataset(tmp_path / "out")
     assert ds.frames.num_rows == 1 and ds.frames.column("width").to_pylist() == [8]
     assert any("1 further model(s)" in n for n in ds.manifest["notes"])
+
+
+@pytest.mark.parametrize("tail", [
+    "0\n#the last part of NVM file points to the PLY files\n#the first number is the number of associated PLY "
+    "files\n0\n",
+    "#the last part of NVM file points to the PLY files\n0\n",
+    "",
+])
+def test_the_ply_comments_after_the_models_end_the_model_list(tmp_path, tail):
+    f = write_nvm(tmp_path / "model.nvm", ["a.png 100 1 0 0 0 0 0 0 0 0"], points=["0 0 0 1 2 3 0"], tail=tail)
+    assert convert("nvm", f, tmp_path / "out").code == 0
+    assert not any("further model" in n for n in read_dataset(tmp_path / "out").manifest["notes"])
 
 
 def test_agrees_with_kapture_import_nvm(tmp_path):

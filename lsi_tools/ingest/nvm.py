@@ -66,7 +66,7 @@ class NvmModel:
                   for f, r, w, h in zip(cams.focal.tolist(), cams.radial.tolist(), widths, heights, strict=True)]
         ids = [f"{self.scene}/{r.rsplit('.', 1)[0]}" for r in rel.tolist()]
         self._state.update(files={path.name: sha256_file(path)}, n=n, missing=n - int(exists.sum()),
-                           unsized=n - sum(sized), further=cams.further_models)
+                           sized=sum(sized), further=cams.further_models)
         yield FrameChunk({
             "image_id": ids, "dataset": ["nvm"] * n, "scene": [self.scene] * n, "location_id": ids,
             "sequence": [r.rpartition("/")[0] for r in rel.tolist()], "camera_id": ["cam0"] * n,
@@ -79,11 +79,9 @@ class NvmModel:
     def manifest(self) -> dict[str, Any]:
         s = self._state
         notes = []
-        if s["missing"]:
-            notes.append(f"{s['missing']} of {s['n']} images missing (poses kept)")
-        if s["unsized"]:
-            notes.append(f"warning: {s['unsized']} of {s['n']} images are absent (no size): their "
-                         "intrinsics are left null")
+        if s["missing"]:  # an image that exists has a readable header (image_sizes refuses the others)
+            notes.append(f"warning: {s['missing']} of {s['n']} images missing (poses kept; no size, so their "
+                         "intrinsics are left null)")
         if s["further"]:
             notes.append(f"warning: {s['further']} further model(s) in {Path(self.src).name} not read "
                          "(each has its own frame)")
@@ -95,4 +93,4 @@ class NvmModel:
             notes=notes,
             intrinsics={"source": Path(self.src).name, "model": "SIMPLE_RADIAL f cx cy k (k = -NVM radial, "
                         "principal point at the image centre)", "per_image": True,
-                        "frames": s["n"] - s["unsized"]})
+                        "frames": s["sized"]})

@@ -162,13 +162,17 @@ def _data_lines(data: bytes) -> np.ndarray:
 
 
 def read_gnss_poses(path: Path) -> Timed:
+    """GNSSPoses.txt by its header (the first non-empty line, with or without a leading '#')."""
     data = _need(path)
-    head = next((ln for ln in data.split(b"\n") if ln.strip()), b"")
-    names = [f.strip().lower() for f in head.decode("utf-8", "replace").lstrip().lstrip("#").split(",")]
+    start = len(data) - len(data.lstrip())
+    head = data[start:].split(b"\n", 1)[0]
+    names = [f.strip().lower() for f in head.decode("utf-8", "replace").lstrip("# \t").split(",")]
     missing = [c for c in GNSS_COLUMNS if c not in names]
-    if not head.lstrip().startswith(b"#") or missing or len(set(names)) != len(names):
-        raise SourceLayoutError(path, 1, "a '# ...' header naming " + ", ".join(GNSS_COLUMNS) + " once each",
-                                repr(head.decode("utf-8", "replace")[:80]))
+    if missing or len(set(names)) != len(names):
+        raise SourceLayoutError(path, data[:start].count(b"\n") + 1, "a header naming " + ", ".join(GNSS_COLUMNS)
+                                + " once each", repr(head.decode("utf-8", "replace")[:80]))
+    if not head.startswith(b"#"):  # make the header a comment for the table reader
+        data = data[:start] + b"#" + data[start:]
     kinds = "".join("i" if c == "timestamp_ns" else "f" if c in GNSS_COLUMNS or c == "scale" else "s"
                     for c in names)
     cols = dict(zip(names, read_table(path, data, kinds, ",", f"{len(names)} fields: {', '.join(names)}"),

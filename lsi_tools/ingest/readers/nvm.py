@@ -46,7 +46,7 @@ def _next_count(path: Path, lines: list[str], k: int, what: str) -> tuple[int, i
     """(count, index of its line) of the next non-blank line at or after ``k``; -1 count at the end of file."""
     while k < len(lines) and not lines[k].strip():
         k += 1
-    if k >= len(lines):
+    if k >= len(lines) or (what == "camera" and lines[k].lstrip().startswith("#")):
         return -1, k
     tok = lines[k].split()
     if len(tok) != 1 or not tok[0].isdigit():
@@ -76,7 +76,8 @@ def _parse_block(path: Path, lines: list[str], start: int, count: int) -> tuple[
 
 
 def _count_further_models(path: Path, lines: list[str], k: int) -> int:
-    """Models after the first (from line index ``k``, the first model's point count) that hold cameras."""
+    """Models after the first (from line index ``k``, the first model's point count) that hold cameras; the
+    model list ends at a 0, the end of the file, or the '#' comments VisualSfM writes before its PLY list."""
     more = 0
     while True:
         points, k = _next_count(path, lines, k, "3D point")
