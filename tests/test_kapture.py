@@ -91,6 +91,16 @@ def test_interpolate_places_the_unposed_image_halfway(tmp_path):
     assert ds.manifest["left_out"]["count"] == 0
 
 
+def test_a_camera_pose_that_agrees_with_its_rig_pose_is_accepted(tmp_path):
+    src = hand_kapture(tmp_path / "src")
+    # cam1 at 2000 through the rig: cam1_from_world = (I, (-0.5, 0, -2)); the same written directly
+    write_kapture(src, trajectories=[*TRAJ, "2000, cam1, 1, 0, 0, 0, -0.5, 0, -2.0000000001"])
+    assert convert("kapture", src, tmp_path / "out").code == 0
+    ds, row, _, t = by_id(tmp_path / "out")
+    np.testing.assert_allclose(t[row["kapture/cam1/2000"]], [0.5, 0, 2], atol=1e-9)
+    assert any("1 images posed both directly and through their rig" in n for n in ds.manifest["notes"])
+
+
 def random_kapture(root: Path, rng: np.random.Generator) -> Path:
     def quat() -> np.ndarray:
         q = rng.normal(size=4)

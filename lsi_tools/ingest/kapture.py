@@ -9,11 +9,12 @@ Source layout (FORMATS.md "kapture text layout"; readers in ``readers/kapture.py
 
 Pose chain per image (timestamp ts, camera c): if the trajectory holds c at ts, ``cam_from_world`` is that
 pose; if c belongs to rig r and the trajectory holds r at ts, ``cam_from_world = cam_from_rig *
-rig_from_world`` (what kapture's ``rigs_remove_inplace`` computes); both at once is refused (one image, two
-poses). Then ``world_from_cam = inverse(cam_from_world)``. An image whose timestamp has no pose is left out
-and reported (manifest ``left_out`` + a warning), or with ``--interpolate`` placed on the device's trajectory
-as the rig route does (``core.interpolate``: slerp, linear device centre, never extrapolated, refused inside
-gaps longer than ``--max-gap-ms``; ``world_from_cam = world_from_device * device_from_cam``).
+rig_from_world`` (what kapture's ``rigs_remove_inplace`` computes); both at once must agree within 1e-6 m /
+1e-6 deg (the camera's own pose is then used), else the image is refused (one image, two poses). Then
+``world_from_cam = inverse(cam_from_world)``. An image whose timestamp has no pose is left out and reported
+(manifest ``left_out`` + a warning), or with ``--interpolate`` placed on the device's trajectory as the rig
+route does (``core.interpolate``: slerp, linear device centre, never extrapolated, left out inside gaps longer
+than ``--max-gap-ms``; ``world_from_cam = world_from_device * device_from_cam``).
 
 One capture location per (timestamp, rig) shot (``<scene>/<rig>/<timestamp>``; a camera outside any rig is
 its own device); ``sequence`` is the device id, ``camera_id`` the sensor id. ``timestamp_us`` from the integer
@@ -34,7 +35,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from lsi_tools.core.errors import LsiError, SourceLayoutError
-from lsi_tools.core.geometry import compose, invert
+from lsi_tools.core.geometry import compose, invert, rotation_error_deg
 from lsi_tools.core.interpolate import AFTER_END, BEFORE_START, GAP_TOO_LONG, interpolate_trajectory
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, sha256_file
@@ -45,6 +46,7 @@ LEFT_OUT_LISTED = 10_000
 NO_POSE = 9  # a reason code of our own: no pose at the timestamp and no --interpolate
 REASONS = {NO_POSE: "no_pose_at_timestamp", BEFORE_START: "before_trajectory_start",
            AFTER_END: "after_trajectory_end", GAP_TOO_LONG: "in_gap_longer_than_max"}
+AGREE_M, AGREE_DEG = 1e-6, 1e-6  # a camera's own pose and its rig's composed pose count as one within these
 FILES = ("sensors.txt", "rigs.txt", "trajectories.txt", "records_camera.txt")
 
 
@@ -104,22 +106,39 @@ class Kapture:
         if rigs is not None:
             rig_of[m >= 0] = rigs.key[m[m >= 0]]
         own, via = lookup(traj, rec.device, rec.timestamp), lookup(traj, rig_of, rec.timestamp)
-        both = np.flatnonzero((own >= 0) & (via >= 0))
-        if len(both):
-            i = int(both[0])
-            raise SourceLayoutError(traj.path, traj.line(int(via[i])), f"one pose for image {rec.image[i]} (at "
-                                    f"{rec.path.name}:{rec.line(i)})", f"poses of both camera {rec.device[i]} "
-                                    f"(line {traj.line(int(own[i]))}) and its rig {rig_of[i]}")
+        self._state["notes"] = []
+        if rigs is not None:
+            self._one_pose_each(traj, rigs, rec, m, rig_of, own, via)
         q_wc, t_wc, interval, reason = self._poses(traj, rigs, rec, m, rig_of, own, via)
         keep = np.flatnonzero(reason == 0)
         device = np.where(m >= 0, rig_of, rec.device)
-        self._state.update(notes=[], left=self._left_out(rel, rec, reason), files={
+        self._state.update(left=self._left_out(rel, rec, reason), files={
             f"sensors/{f}": sha256_file(sdir / f) for f in FILES if (sdir / f).is_file()},
             cameras=len(sensors.cameras), rigs=sorted(rig_ids), poses=len(traj.key))
         if not len(keep):
             raise LsiError(f"{rec.path}: no image has a pose: all {len(reason)} are left out")
         yield self._chunk(sensors, rec, rel[keep], root, keep, device[keep], q_wc[keep], t_wc[keep],
                           interval[keep])
+
+    def _one_pose_each(self, traj: kr.Poses, rigs: kr.Poses, rec: kr.RecordsCamera, m: np.ndarray,
+                       rig_of: np.ndarray, own: np.ndarray, via: np.ndarray) -> None:
+        """An image posed both directly and through its rig: the two must agree (then the camera's own pose is
+        used: ``via`` is cleared in place), else it is refused."""
+        both = np.flatnonzero((own >= 0) & (via >= 0))
+        if not len(both):
+            return
+        q_v, t_v = compose(rigs.q[m[both]], rigs.t[m[both]], traj.q[via[both]], traj.t[via[both]])
+        q_o, c_o = invert(traj.q[own[both]], traj.t[own[both]])
+        q_v, c_v = invert(q_v, t_v)
+        bad = np.flatnonzero((np.linalg.norm(c_o - c_v, axis=1) > AGREE_M) | (rotation_error_deg(q_o, q_v) > AGREE_DEG))
+        if len(bad):
+            i = int(both[bad[0]])
+            raise SourceLayoutError(traj.path, traj.line(int(via[i])), f"one pose for image {rec.image[i]} (at "
+                                    f"{rec.path.name}:{rec.line(i)}), or two that agree", f"poses of both camera "
+                                    f"{rec.device[i]} (line {traj.line(int(own[i]))}) and its rig {rig_of[i]}")
+        via[both] = -1
+        self._state["notes"].append(f"{len(both)} images posed both directly and through their rig (agreeing "
+                                    f"within {AGREE_M:g} m / {AGREE_DEG:g} deg): the camera's own pose is used")
 
     def _poses(self, traj: kr.Poses, rigs: kr.Poses | None, rec: kr.RecordsCamera, m: np.ndarray,
                rig_of: np.ndarray, own: np.ndarray, via: np.ndarray
