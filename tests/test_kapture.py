@@ -91,6 +91,15 @@ def test_interpolate_places_the_unposed_image_halfway(tmp_path):
     assert ds.manifest["left_out"]["count"] == 0
 
 
+def test_interpolate_never_extrapolates_a_camera_trajectory(tmp_path):
+    src = hand_kapture(tmp_path / "src")
+    write_kapture(src, records_camera=[*RECORDS, "1500, solo, solo/b.png"])  # solo has one pose, at 1000
+    assert convert("kapture", src, tmp_path / "out", "--interpolate").code == 0
+    left = read_dataset(tmp_path / "out").manifest["left_out"]
+    assert left["count"] == 1 and left["by_reason"]["after_trajectory_end"] == 1
+    assert left["images"][0]["image"] == "solo/b.png"
+
+
 def test_a_camera_pose_that_agrees_with_its_rig_pose_is_accepted(tmp_path):
     src = hand_kapture(tmp_path / "src")
     # cam1 at 2000 through the rig: cam1_from_world = (I, (-0.5, 0, -2)); the same written directly
