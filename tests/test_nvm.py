@@ -66,7 +66,7 @@ def test_images_folder_and_further_models_are_noted(tmp_path):
     "",
 ])
 def test_the_ply_comments_after_the_models_end_the_model_list(tmp_path, tail):
-    f = write_nvm(tmp_path / "model.nvm", ["a.png 100 1 0 0 0 0 0 0 0 0"], points=["0 0 0 1 2 3 0"], tail=tail)
+    f = write_nvm(tmp_path / "src" / "model.nvm", ["a.png 100 1 0 0 0 0 0 0 0 0"], points=["0 0 0 1 2 3 0"], tail=tail)
     assert convert("nvm", f, tmp_path / "out").code == 0
     assert not any("further model" in n for n in read_dataset(tmp_path / "out").manifest["notes"])
 
