@@ -7,24 +7,37 @@ from pathlib import Path
 
 from lsi_tools.cli._console import escape, out
 
+FORMAT_HELP = ("posenet: Cambridge-style text; tum: trajectories; colmap: pycolmap model with rigs, binary and "
+               "database.db; kapture: 1.1 with rigs; lamar: LaMAR Capture sessions; nerfstudio: transforms.json; "
+               "hloc: query list with intrinsics, database pairs, reference model; glb: cameras.glb to look at")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="write a dataset folder in another tool's format")
     p.add_argument("out", metavar="OUT", type=Path)
-    p.add_argument("--format", required=True, choices=["posenet", "tum", "colmap", "kapture"],
-                   help="posenet: Cambridge-style text; tum: trajectories; colmap: text model; kapture: 1.1")
+    p.add_argument("--format", required=True,
+                   choices=["posenet", "tum", "colmap", "kapture", "lamar", "nerfstudio", "hloc", "glb"],
+                   help=FORMAT_HELP)
     p.add_argument("dest", metavar="DEST", type=Path)
     p.add_argument("--split", help="export this named split (default: the source split where present)")
+    p.add_argument("--rig-tolerance-m", type=float, default=1e-6, metavar="M",
+                   help="colmap/kapture/lamar: how far (m) the rig may miss an image and still hold its location's "
+                        "images in one frame; locations it misses become one frame per image (default 1e-6)")
+    p.add_argument("--rig-tolerance-deg", type=float, default=1e-4, metavar="DEG",
+                   help="the same in degrees (default 1e-4)")
     p.add_argument("--overwrite", action="store_true")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from lsi_tools.core.io import read_dataset
-    from lsi_tools.export import export_dataset
+    from lsi_tools.export import FORMATS, export_dataset
 
+    assert args.format in FORMATS
     written = export_dataset(read_dataset(args.out), args.format, args.dest, split=args.split,
-                             overwrite=args.overwrite)
-    for path in written:
+                             overwrite=args.overwrite, rig_tolerance_m=args.rig_tolerance_m,
+                             rig_tolerance_deg=args.rig_tolerance_deg)
+    for path in [] if args.quiet else written:
         out.print(f"wrote {escape(str(path))}")
     return 0

@@ -82,3 +82,18 @@ def link_image(ds: Dataset, rel: str | None, dest: Path) -> None:
     if src.is_file():
         dest.parent.mkdir(parents=True, exist_ok=True)
         os.symlink(src, dest)
+
+
+def export_names(ds: Dataset) -> list[str]:
+    """Image names under DEST: ``source_names``, prefixed by the scene when the dataset has several (two
+    Cambridge scenes both have ``seq1/frame00001.png``); refuses names that would leave DEST or repeat."""
+    names = source_names(ds)
+    scene = column_array(ds.frames, "scene")
+    if len(set(scene)) > 1:
+        names = [f"{s}/{n}" for s, n in zip(scene, names, strict=True)]
+    names = [safe_relative(n) for n in names]
+    if len(set(names)) < len(names):
+        seen: set[str] = set()
+        dup = next(n for n in names if n in seen or seen.add(n))  # type: ignore[func-returns-value]
+        raise LsiError(f"cannot export: two images would both be called {dup!r}")
+    return names
