@@ -7,12 +7,16 @@
 - **Rigs**: one per multi-camera sequence, its frame the frame of its reference camera (the camera seen at
   the most locations; COLMAP wants the reference sensor at identity). ``cam_from_rig`` comes from the
   manifest's ``rigs`` section when it covers every camera of the sequence, else it is recovered from the poses
-  (``lsi_tools.ingest.rig_recovery``). A single-camera sequence gets one trivial rig per camera.
+  as ``lsi_tools.ingest.rig_recovery`` does it (the mean over locations of ``inv(world_from_ref) @
+  world_from_cam``; export may not import ingest, so it is a few lines here). A single-camera sequence gets
+  one trivial rig per camera.
 - **Frames**: the images of one rig at one capture location, with ``world_from_rig`` the mean over them of
   ``world_from_cam @ cam_from_rig``. A frame is kept only where ``world_from_rig @ rig_from_cam`` reproduces
-  every one of its images within ``tol_m`` / ``tol_deg``; a location whose cameras fired at different times
-  while the rig moved (the synthetic capture's per-camera clocks) is split into one frame per image, so every
-  exported pose is the dataset's. ``summary()`` says how many locations were split and by how much they missed.
+  every one of its images within ``tol_m`` / ``tol_deg`` (default 1 um, 1e-4 degrees); a location the rig
+  misses (cameras that fired at different times while the rig moved, or a rig recovered from poses that are
+  not exactly rigid, as NavVis' per-image poses) is split into one frame per image, so every exported pose
+  stays the dataset's. ``summary()`` says how many locations were split and by how much the rig missed them;
+  a larger tolerance keeps them as frames, their images then within the tolerance of the dataset's poses.
 - **Timestamps** (microseconds): a frame's time is the earliest ``timestamp_us`` of its images. Frames without
   one get a synthetic clock: ``1 + the latest real time`` (0 where there is none) plus the frame's index among
   the timeless frames, so they follow every real time and keep the frame table's order.
@@ -29,7 +33,6 @@ from lsi_tools.core.errors import LsiError
 from lsi_tools.core.geometry import compose, invert, position_error, quat_canonical, quat_normalize, rotation_error_deg
 from lsi_tools.core.io import Dataset
 from lsi_tools.core.schema import column_array, pose_arrays
-from lsi_tools.ingest.rig_recovery import recover_rig
 
 IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -83,6 +86,22 @@ def _mean_poses(group: np.ndarray, n: int, q: np.ndarray, t: np.ndarray) -> tupl
     return quat_canonical(quat_normalize(qm)), tm / np.bincount(group, minlength=n)[:, None]
 
 
+def _recover(seq: str, ref: str, cams: np.ndarray, loc: np.ndarray, q: np.ndarray, t: np.ndarray
+             ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{camera_id: ref_from_cam}: the mean over the locations that have the reference camera."""
+    ref_row = {lc: k for k, (lc, c) in enumerate(zip(loc, cams, strict=True)) if c == ref}
+    rows = np.array([k for k, lc in enumerate(loc) if lc in ref_row], dtype=np.int64)
+    refs = np.array([ref_row[lc] for lc in loc[rows]], dtype=np.int64)
+    q_rc, t_rc = compose(*invert(q[refs], t[refs]), q[rows], t[rows])
+    names, group = np.unique(cams[rows], return_inverse=True)
+    missing = sorted(set(map(str, cams)) - set(map(str, names)))
+    if missing:
+        raise LsiError(f"cannot export the rig of sequence {seq!r}: camera {missing[0]!r} is never seen at "
+                       f"a location with the reference camera {ref!r}, so its place on the rig is unknown")
+    qm, tm = _mean_poses(group.ravel(), len(names), q_rc, t_rc)
+    return {str(c): (qm[i], tm[i]) for i, c in enumerate(names)}
+
+
 def _calibration(ds: Dataset, seq: str, cams: np.ndarray, loc: np.ndarray, q: np.ndarray, t: np.ndarray
                  ) -> tuple[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
     """(reference camera, {camera_id: ref_from_cam}) of one multi-camera sequence."""
@@ -93,12 +112,7 @@ def _calibration(ds: Dataset, seq: str, cams: np.ndarray, loc: np.ndarray, q: np
         rig_from = {str(c): (np.array(known[str(c)]["rig_from_cam_q"], float),
                              np.array(known[str(c)]["rig_from_cam_t"], float)) for c in names}
     else:
-        rec = recover_rig(loc, cams, q, t, reference=ref)
-        missing = sorted(set(map(str, names)) - set(rec.cameras))
-        if missing:
-            raise LsiError(f"cannot export the rig of sequence {seq!r}: camera {missing[0]!r} is never seen at "
-                           f"a location with the reference camera {ref!r}, so its place on the rig is unknown")
-        rig_from = {c: (rec.q[i], rec.t[i]) for i, c in enumerate(rec.cameras)}
+        rig_from = _recover(seq, ref, cams, loc, q, t)
     q_ref_rig, t_ref_rig = invert(*rig_from[ref])
     return ref, {c: compose(q_ref_rig, t_ref_rig, qc, tc) for c, (qc, tc) in rig_from.items()}
 
