@@ -140,5 +140,7 @@ def test_acceptance_on_a_synthetic_rig_capture(tmp_path):
         np.testing.assert_allclose(np.array(fr["transform_matrix"]), m @ OPENGL, atol=1e-6)
         assert fr["fl_x"] == 18.0 and (fr["w"], fr["h"]) == (40, 30)
         assert (tmp_path / "nerfstudio" / fr["file_path"]).is_file()  # linked image
-    lo, hi = trimesh.load(tmp_path / "glb" / "cameras.glb").bounds
+    glb = trimesh.load(tmp_path / "glb" / "cameras.glb")
+    assert {"frustums_train", "frustums_test", "frustums_left_out"} <= set(glb.geometry)  # ceiling: left out
+    lo, hi = glb.bounds
     assert np.all(t >= lo - 1e-5) and np.all(t <= hi + 1e-5)

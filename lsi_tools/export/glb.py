@@ -2,8 +2,9 @@
 
 - one frustum per image (a pyramid with its apex at the camera centre, opening along the optical axis with
   the image's aspect and field of view, or 4:3 and 60 degrees where intrinsics are missing), one mesh per
-  split label, coloured train blue, val green, test red, buffer orange, anything else (left out, unassigned)
-  grey; the mesh is named ``frustums_<label>``;
+  split label, coloured train blue, val green, test red, buffer orange, anything else grey; the mesh is named
+  ``frustums_<label>``, ``frustums_left_out`` for images the split leaves out (ceiling cameras) and
+  ``frustums_all`` when the dataset has no split at all;
 - the trajectory as a polyline per sequence (``trajectory_<sequence>``) through its capture locations' mean
   camera centres, in time order (frame-table order where there are no timestamps);
 - ``points`` when the caller has any (an (N, 3) array in the dataset's world frame; no dataset folder stores
@@ -80,7 +81,8 @@ def write_glb(ds: Dataset, tmp: Path, split: str | None, points: np.ndarray | No
     verts = np.concatenate([centres[:, None], world], axis=1)  # (N, 5, 3)
     groups = split_groups(ds, split)
     scene = trimesh.Scene()
-    labels = np.array([g if g is not None else "unassigned" for g in groups], dtype=object)
+    none = "all" if all(g is None for g in groups) else "left_out"  # left out of the split (ceiling cameras)
+    labels = np.array([g if g is not None else none for g in groups], dtype=object)
     for label in dict.fromkeys(labels):
         rows = np.flatnonzero(labels == label)
         faces = (FACES[None] + 5 * np.arange(len(rows))[:, None, None]).reshape(-1, 3)
