@@ -84,7 +84,9 @@ def test_report_numbers_match_hand_values(written):
 def test_html_needs_nothing_online(written):
     page = written[2].read_text()
     assert not re.search(r"""(src|href)\s*=\s*["'](?!data:)""", page)
-    assert "<script" not in page and "<link" not in page and "@import" not in page
+    # inline scripts only (the 3-D view's viewer, issue 14): nothing fetched
+    assert not re.search(r"<script[^>]*\bsrc\s*=", page) and "<link" not in page and "@import" not in page
+    assert "fetch(" not in page and "XMLHttpRequest" not in page
 
 
 def test_add_section_updates_json_and_html(written, tmp_path):

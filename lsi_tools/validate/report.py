@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import LsiError, MissingExtraError, OutputExistsError
+from lsi_tools.validate.pictures import PICTURE_CSS, draw_pictures, page_scripts, render_pictures
 
 MAX_MAP_POINTS = 20_000  # positions drawn on the map (sampled per label); the numbers use every image
 MAX_ARROWS = 1_500       # viewing directions drawn
@@ -53,7 +54,11 @@ def build_document(report: Any, figures: bool = True) -> dict[str, Any]:
         by_id = {s["id"]: s for s in doc["sections"]}
         for plot in report.plots:
             sec = by_id.get(plot["section"])
-            if sec is not None:
+            if sec is not None and plot["kind"] == "pictures":
+                extra = draw_pictures(plot)
+                sec["text"] = [*sec.get("text", []), *extra.pop("text")]
+                sec.update(extra)
+            elif sec is not None:
                 sec["figures"].append(draw(plot, sec))
     return doc
 
@@ -164,14 +169,16 @@ def _section(s: dict[str, Any]) -> str:
         title = html.escape(f.get("title", ""))
         parts.append(f'<figure><img alt="{title}" src="data:image/png;base64,{f["png_base64"]}">'
                      f"<figcaption>{title}</figcaption></figure>")
+    parts.append(render_pictures(s))
     return "\n".join(parts) + "</section>"
 
 
 def render_html(doc: dict[str, Any]) -> str:
     """One self-contained page: verdict, findings, then every section in order."""
     title = f"lsi validate: {doc.get('root', '')}" + (f" (split {doc['split']})" if doc.get("split") else "")
+    body_js = page_scripts(doc)
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-             f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>"]
+             f"<style>{_CSS}{PICTURE_CSS}</style></head><body><h1>{html.escape(title)}</h1>"]
     v = doc.get("verdict")
     if v:
         parts.append(f'<p class="verdict {html.escape(v["level"])}">{html.escape(v["line"])}</p>')
@@ -184,7 +191,7 @@ def render_html(doc: dict[str, Any]) -> str:
     parts.append("<h2>Findings</h2><table><thead><tr><th>level</th><th>code</th><th>message</th></tr></thead>"
                  f"<tbody>{rows}</tbody></table>")
     parts += [_section(s) for s in doc.get("sections", [])]
-    return "\n".join(parts) + "\n</body></html>\n"
+    return "\n".join(parts) + f"\n{body_js}</body></html>\n"
 
 
 # --------------------------------------------------------------------------- figures
@@ -230,11 +237,12 @@ def _map(plot: dict[str, Any]) -> dict[str, Any]:
     # One sampling rate for all labels keeps the picture's densities true; a small label keeps at
     # least a tenth of the budget so that a few test images do not vanish.
     rate = min(1.0, MAX_MAP_POINTS / max(len(labels), 1))
-    fig = new_figure(9, 7)
-    ax = fig.add_subplot()
     shown = {}
     span = float(np.ptp(xy, axis=0).max()) if len(xy) else 1.0
     arrow = max(span, 1e-9) * 0.015  # arrow length in metres: readable at any scale of the map
+    ext = np.ptp(xy, axis=0) + 2 * (0.03 * span + arrow) if len(xy) else np.ones(2)
+    fig = new_figure(9, float(np.clip(7.0 * ext[1] / max(ext[0], 1e-9) + 1.2, 2.6, 9.0)))  # the data's shape
+    ax = fig.add_subplot()
     for n in names:
         rows = np.flatnonzero(labels == n)
         keep = min(len(rows), max(int(round(len(rows) * rate)), MAX_MAP_POINTS // 10))
@@ -246,10 +254,15 @@ def _map(plot: dict[str, Any]) -> dict[str, Any]:
         k = rows[:: max(1, len(rows) * len(names) // MAX_ARROWS)]
         ax.quiver(xy[k, 0], xy[k, 1], d[k, 0], d[k, 1], color=COLOURS.get(n, "#8c564b"), angles="xy",
                   scale_units="xy", scale=1.0 / arrow, width=0.0015, headwidth=3, alpha=0.6, zorder=1)
-    ax.set_aspect("equal", adjustable="datalim")
+    if len(xy):  # equal aspect on tight limits: the axes box takes the data's shape, no empty range
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        pad = 0.03 * max(float(np.max(hi - lo)), 1e-9) + arrow
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.legend(loc="best", fontsize=8, markerscale=2)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, fontsize=8, markerscale=2)
     ax.set_title("Camera positions from above, arrows = viewing direction")
     total = sum(v[1] for v in shown.values())
     drawn = sum(v[0] for v in shown.values())
@@ -286,6 +299,6 @@ def _bars(plot: dict[str, Any], table: dict[str, Any]) -> dict[str, Any]:
         left += val
     ax.invert_yaxis()
     ax.set_xlabel("images")
-    ax.legend(fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, fontsize=8)  # beside the bars
     more = f" (largest {MAX_BARS} of {len(table['rows'])})" if len(table["rows"]) > MAX_BARS else ""
     return {"title": plot["title"] + more, "png_base64": _png(fig)}

@@ -20,6 +20,7 @@ from lsi_tools.core.io import read_split
 from lsi_tools.core.schema import SPLIT_NAMES, pose_arrays
 from lsi_tools.split import leakage, locations, nearest_same_floor
 from lsi_tools.validate.findings import Report
+from lsi_tools.validate.pictures import pictures_plot
 
 NO_SPLIT = "(none)"  # column label of frames that are in no split
 
@@ -184,6 +185,9 @@ def split_and_leakage(report: Report, frames: pa.Table, root: Path, name: str) -
     lk = leakage.analyse(q, t, cam, loc.row_loc, loc.centre, labels)
     ids = frames.column("image_id").to_numpy(zero_copy_only=False)
     report.sections.append(leakage.to_section(lk, ids))
+    report.sections.append({"id": "pictures", "title": "Pictures", "text": [], "tables": [], "figures": []})
+    report.plots.append(pictures_plot(frames, root, labels, lk.test_rows, lk.train_rows[lk.nearest.index],
+                                      lk.nearest.dist_m))
     report.verdict = lk.verdict
     report.plots.append({"section": "leakage", "kind": "hist", "values": lk.nearest.dist_m,
                          "title": "Test image to nearest training image", "xlabel": "distance (m)",
