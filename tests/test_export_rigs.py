@@ -199,6 +199,27 @@ def test_kapture_export_to_colmap_runs_on_it(ds_root, tmp_path):
     assert len(__import__("json").loads((tmp_path / "rig.json").read_text())[0]["cameras"]) == 3
 
 
+def test_kapture_and_lamar_keep_exact_poses_where_the_rig_misses(tmp_path):
+    root = rig_dataset(tmp_path / "ds", move=(2, "cam1", 0.01))  # every location missed at 1 um (see above)
+    assert lsi("export", root, "--format", "kapture", tmp_path / "kp").code == 0
+    kapture, kd = kapture_poses(tmp_path / "kp" / "all")
+    assert all(set(kd.trajectories[ts]) <= set(RIG) for ts in kd.trajectories.keys())  # camera poses, no rig
+    for ts, sensor, name in kapture.flatten(kd.records_camera, is_sorted=True):
+        i, cam = loc_cam(name)
+        want = world_from_cam(i, cam)
+        if (i, cam) == (2, "cam1"):
+            want[0, 3] += 0.01
+        pose = kd.trajectories[ts, sensor]
+        np.testing.assert_allclose(pose.t_raw, np.linalg.inv(want)[:3, 3], atol=1e-9)
+    assert lsi("export", root, "--format", "lamar", tmp_path / "lm").code == 0
+    s = tmp_path / "lm" / "sessions" / "all"
+    world_from_device = {(int(ts), dev): matrix(v) for ts, dev, *v in lamar_lines(s / "trajectories.txt")}
+    got = world_from_device[T0_US + 250_000 * 2 + 40, "cam1"]  # cam1's own clock: 40 us after cam0
+    want = world_from_cam(2, "cam1")
+    want[0, 3] += 0.01
+    np.testing.assert_allclose(got, want, atol=1e-9)
+
+
 def lamar_lines(path: Path) -> list[list[str]]:
     return [ln.split(", ") for ln in path.read_text().splitlines() if not ln.startswith("#")]
 

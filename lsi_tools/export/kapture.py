@@ -4,7 +4,8 @@
   distinct intrinsics of a camera_id when they vary (Cambridge's per-image focal); ``MODEL, w, h, params``;
 - ``rigs.txt``: ``rig_id, sensor_id, qw..tz`` of **sensor_from_rig**, for every multi-camera rig;
 - ``trajectories.txt``: ``timestamp, device_id, qw..tz`` of **device_from_world**: the rig's pose
-  (rig_from_world) at each capture location, or the camera's own (cam_from_world) for a camera on no rig;
+  (rig_from_world) at each capture location, or the camera's own (cam_from_world) for a camera on no rig
+  and for the images of a location the rig does not reproduce (``lsi_tools.export.rigs``);
 - ``records_camera.txt``: ``timestamp, sensor_id, image_path`` and ``records_data/<NAME>`` links.
 
 Timestamps are microseconds, the frame table's ``timestamp_us`` (the earliest of a location's images, so
@@ -20,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from lsi_tools.core.errors import LsiError
-from lsi_tools.core.geometry import invert
+from lsi_tools.core.geometry import compose, invert
 from lsi_tools.core.io import Dataset
 from lsi_tools.core.schema import column_array
 from lsi_tools.export.common import intrinsics, link_image, num
@@ -59,14 +60,22 @@ def rig_lines(m: RigModel, sensors: list[str], rig_ids: list[str], real: np.ndar
                    for c, r in enumerate(m.rig_of_camera) if real[r])
 
 
-def trajectory_lines(m: RigModel, rig_ids: list[str], world_from_device: bool) -> str:
-    q, t = m.world_from_rig_q, m.world_from_rig_t
+def trajectory_lines(m: RigModel, sensors: list[str], rig_ids: list[str], world_from_device: bool) -> str:
+    """One pose per frame: the rig's, or, for one image of a location the rig missed, its camera's own
+    (device = the sensor), so the image keeps the dataset's pose."""
+    q, t = m.world_from_rig_q.copy(), m.world_from_rig_t.copy()
+    one = np.flatnonzero(m.frame_single)
+    cam = m.camera_of_row[m.frame_first_row[one]]
+    q[one], t[one] = compose(q[one], t[one], *invert(m.cam_from_rig_q[cam], m.cam_from_rig_t[cam]))
     if not world_from_device:
         q, t = invert(q, t)
-    keys = list(zip(m.frame_time_us.tolist(), (rig_ids[r] for r in m.frame_rig), strict=True))
+    device = [rig_ids[r] for r in m.frame_rig]
+    for k, c in zip(one, cam, strict=True):
+        device[k] = sensors[c]
+    keys = list(zip(m.frame_time_us.tolist(), device, strict=True))
     if len(set(keys)) < len(keys):
         dup = next(k for k in keys if keys.count(k) > 1)
-        raise LsiError(f"cannot export: two capture locations of {dup[1]!r} have the same time {dup[0]} us")
+        raise LsiError(f"cannot export: two poses of {dup[1]!r} have the same time {dup[0]} us")
     return "".join(f"{ts}, {dev}, {pose_text(q[k], t[k])}\n" for k, (ts, dev) in enumerate(keys))
 
 
@@ -87,7 +96,7 @@ def write_kapture(ds: Dataset, out: Path, rows: np.ndarray, names: list[str], to
         "rigs.txt": "# rig_id, sensor_id, qw, qx, qy, qz, tx, ty, tz\n"
                     + rig_lines(m, sensors, rig_ids, real, rig_from_sensor=False),
         "trajectories.txt": "# timestamp, device_id, qw, qx, qy, qz, tx, ty, tz\n"
-                            + trajectory_lines(m, rig_ids, world_from_device=False),
+                            + trajectory_lines(m, sensors, rig_ids, world_from_device=False),
         "records_camera.txt": "# timestamp, device_id, image_path\n" + record_lines(m, sensors, row_names),
     }
     if not real.any():

@@ -1,7 +1,8 @@
 """``lamar``: LaMAR Capture sessions, one per split group, as ``DEST/sessions/<group>/``:
 ``sensors.txt`` (``sensor_id, name, camera, MODEL, w, h, params``), ``rigs.txt`` (``rig_id, sensor_id,
 qw..tz`` of **rig_from_sensor**), ``trajectories.txt`` (``timestamp, device_id, qw..tz`` of
-**world_from_device**: the rig at each capture location, or a camera on no rig), ``images.txt``
+**world_from_device**: the rig at each capture location, or the camera itself where there is no rig or the
+rig does not reproduce the location), ``images.txt``
 (``timestamp, sensor_id, image_path``) and ``raw_data/<NAME>`` links to the images.
 
 The same cameras, rigs, frames and clock as the kapture export (``lsi_tools.export.rigs``), with both
@@ -34,7 +35,7 @@ def write_lamar(ds: Dataset, out: Path, rows: np.ndarray, names: list[str], tol_
         "rigs.txt": "# rig_id, sensor_id, qw, qx, qy, qz, tx, ty, tz\n"
                     + rig_lines(m, sensors, rig_ids, real, rig_from_sensor=True),
         "trajectories.txt": "# timestamp, device_id, qw, qx, qy, qz, tx, ty, tz\n"
-                            + trajectory_lines(m, rig_ids, world_from_device=True),
+                            + trajectory_lines(m, sensors, rig_ids, world_from_device=True),
         "images.txt": "# timestamp, sensor_id, image_path\n" + record_lines(m, sensors, [names[r] for r in rows]),
     }
     for name, text in files.items():

@@ -48,6 +48,8 @@ class RigModel:
     cam_from_rig_t: np.ndarray      # (C, 3)
     frame_of_row: np.ndarray        # (R,) index into frames
     frame_rig: np.ndarray           # (F,) rig of each frame
+    frame_single: np.ndarray        # (F,) bool: one image of a location the rig missed
+    frame_first_row: np.ndarray     # (F,) the frame's first image (its only one where frame_single)
     world_from_rig_q: np.ndarray    # (F, 4)
     world_from_rig_t: np.ndarray    # (F, 3)
     frame_time_us: np.ndarray       # (F,) int64
@@ -182,7 +184,10 @@ def _frames(q: np.ndarray, t: np.ndarray, loc: np.ndarray, stamps: np.ndarray, r
     fq[frame[single]], ft[frame[single]] = q_wr[single], t_wr[single]
     fq[frame[~single]], ft[frame[~single]] = qm[group[~single]], tm[group[~single]]
     times, synthetic = _frame_times(stamps, frame, nf)
-    return {"frame_of_row": frame, "frame_rig": rig_row[first_row], "world_from_rig_q": fq,
+    single_frame = np.zeros(nf, bool)
+    single_frame[frame[single]] = True
+    return {"frame_of_row": frame, "frame_rig": rig_row[first_row], "frame_single": single_frame,
+            "frame_first_row": first_row, "world_from_rig_q": fq,
             "world_from_rig_t": ft, "frame_time_us": times, "frame_time_synthetic": synthetic,
             "split_locations": int(bad.sum()), "max_miss_m": float(miss_m[single].max(initial=0.0)),
             "max_miss_deg": float(miss_deg[single].max(initial=0.0))}
