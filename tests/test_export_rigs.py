@@ -157,6 +157,21 @@ def test_a_location_the_rig_misses_becomes_single_image_frames(tmp_path):
     assert info["max_miss_m"] == pytest.approx(0.00875 * 2 / 3, rel=1e-6)
 
 
+def test_colmap_refuses_a_camera_model_colmap_does_not_have(tmp_path):
+    pytest.importorskip("pycolmap")
+    from kit import assert_refused
+
+    f = rig_frames()
+    models = f.column("camera_model").to_pylist()
+    f = f.set_column(f.schema.get_field_index("camera_model"), "camera_model",
+                     __import__("pyarrow").array(["PINHOLE", "OPENCV", "KANNALA"] * N_LOC))
+    assert models[:3] == ["PINHOLE", "OPENCV", "OPENCV_FISHEYE"]
+    io.write_dataset(tmp_path / "ds", f, minimal_manifest())
+    assert_refused(lsi("export", tmp_path / "ds", "--format", "colmap", tmp_path / "cm"),
+                   "camera 'cam2' has model 'KANNALA' with 8 parameters")
+    assert not (tmp_path / "cm").exists()
+
+
 def kapture_poses(root: Path):
     kapture = pytest.importorskip("kapture")
     csv = pytest.importorskip("kapture.io.csv")

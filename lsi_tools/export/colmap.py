@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from lsi_tools.core.errors import MissingExtraError
+from lsi_tools.core.errors import LsiError, MissingExtraError
 from lsi_tools.core.geometry import invert
 from lsi_tools.core.io import Dataset
 from lsi_tools.core.schema import column_array
@@ -42,9 +42,17 @@ def build_reconstruction(m: RigModel, names: list[str]) -> Any:
     import pycolmap
 
     rec = pycolmap.Reconstruction()
-    for i, (_, _, (model, w, h, params)) in enumerate(m.cameras):
-        rec.add_camera(pycolmap.Camera(camera_id=i + 1, model=model, width=w, height=h,
-                                       params=np.array(params, dtype=np.float64)))
+    for i, (_, cid, (model, w, h, params)) in enumerate(m.cameras):
+        try:
+            cam = pycolmap.Camera(camera_id=i + 1, model=model, width=w, height=h,
+                                  params=np.array(params, dtype=np.float64))
+            valid = cam.verify_params()
+        except (RuntimeError, ValueError, TypeError):
+            valid = False
+        if not valid:
+            raise LsiError(f"cannot export to colmap: camera {cid!r} has model {model!r} with {len(params)} "
+                           "parameters, which COLMAP does not accept (lsi validate names the problem)")
+        rec.add_camera(cam)
     for r in range(len(m.rigs)):
         rig = pycolmap.Rig(rig_id=r + 1)
         ref = int(m.ref_camera[r])

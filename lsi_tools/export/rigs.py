@@ -60,15 +60,21 @@ class RigModel:
 
     def camera_names(self) -> list[str]:
         """A unique, file-safe sensor id per camera: its camera_id, prefixed by its sequence where several
-        multi-camera sequences are exported, suffixed ``_<k>`` for its k-th intrinsics after the first."""
+        multi-camera sequences are exported, suffixed ``_<k>`` where that name is taken already (a camera
+        whose intrinsics vary, or the same camera_id on two rigs)."""
         n_seq = len({s for s, _, _ in self.cameras if s is not None})
         names: list[str] = []
-        seen: dict[str, dict[tuple, int]] = {}
-        for s, c, intr in self.cameras:
-            base = f"{s}_{c}" if s is not None and n_seq > 1 else str(c)
-            k = seen.setdefault(base, {}).setdefault(intr, len(seen[base]))
-            names.append(base if k == 0 else f"{base}_{k}")
-        return [n.replace("/", "_").replace(" ", "_").replace(",", "_") for n in names]
+        taken: set[str] = set()
+        for s, c, _ in self.cameras:
+            base = (f"{s}_{c}" if s is not None and n_seq > 1 else str(c))
+            base = base.replace("/", "_").replace(" ", "_").replace(",", "_")
+            name, k = base, 0
+            while name in taken:
+                k += 1
+                name = f"{base}_{k}"
+            taken.add(name)
+            names.append(name)
+        return names
 
     def summary(self) -> dict[str, Any]:
         return {"rigs": len(self.rigs), "cameras": len(self.cameras), "frames": int(len(self.frame_rig)),
@@ -146,7 +152,7 @@ def rig_model(ds: Dataset, rows: np.ndarray, intr: list[tuple], tol_m: float = 1
     rig_of_camera = np.array([rig_index[k] for k in rig_key], dtype=np.int64)
     rigs = [k if isinstance(k, str) else f"{k[1]}_{i}" for k, i in rig_index.items()]
     cq, ct = np.tile(IDENTITY_Q, (len(cameras), 1)), np.zeros((len(cameras), 3))
-    ref_camera = np.array([int(np.flatnonzero(rig_of_camera == r)[0]) for r in range(len(rigs))], dtype=np.int64)
+    ref_camera = np.unique(rig_of_camera, return_index=True)[1]  # rigs are numbered as their cameras appear
     for s in (s for s, m in multi.items() if m):
         sel = seq == s
         ref, ref_from_cam = _calibration(ds, s, cam[sel], loc[sel], q[sel], t[sel])
