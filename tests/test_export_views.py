@@ -20,10 +20,15 @@ def ds_root(tmp_path):
 
 def test_nerfstudio_transforms_by_hand(ds_root, tmp_path):
     assert lsi("export", ds_root, "--format", "nerfstudio", tmp_path / "ns", "--split", "rnd").code == 0
-    doc = json.loads((tmp_path / "ns" / "transforms.json").read_text())
-    assert len(doc["frames"]) == 3 * N_LOC and "applied_transform" not in doc
+    # nerfstudio reads camera_model once per file: the fisheye (cam2) gets its own file
+    assert sorted(p.name for p in (tmp_path / "ns").glob("*.json")) == [
+        "transforms_opencv.json", "transforms_opencv_fisheye.json"]
+    docs = {m: json.loads((tmp_path / "ns" / f"transforms_{m.lower()}.json").read_text())
+            for m in ("OPENCV", "OPENCV_FISHEYE")}
+    assert [len(d["frames"]) for d in docs.values()] == [2 * N_LOC, N_LOC]
+    assert all(d["camera_model"] == m and "applied_transform" not in d for m, d in docs.items())
     labels = split_of(ds_root)
-    for fr in doc["frames"]:
+    for fr in (fr for d in docs.values() for fr in d["frames"]):
         i, cam = loc_cam(fr["image_id"])
         assert fr["file_path"] == f"images/{fr['image_id']}"  # relative to DEST
         np.testing.assert_allclose(np.array(fr["transform_matrix"]), world_from_cam(i, cam) @ OPENGL, atol=1e-6)
@@ -37,7 +42,9 @@ def test_nerfstudio_transforms_by_hand(ds_root, tmp_path):
             assert [fr[k] for k in ("k1", "k2", "p1", "p2")] == (p[4:] or [0.0] * 4)
         assert fr["split"] == labels[fr["image_id"]]
     for label in ("train", "test"):
-        assert doc[f"{label}_filenames"] == [f"images/{i}" for i, g in labels.items() if g == label]
+        for m, d in docs.items():
+            assert d[f"{label}_filenames"] == [f"images/{i}" for i, g in labels.items()
+                                               if g == label and (loc_cam(i)[1] == "cam2") == (m == "OPENCV_FISHEYE")]
 
 
 def test_nerfstudio_and_hloc_refuse_what_they_cannot_describe(tmp_path):
@@ -133,6 +140,7 @@ def test_acceptance_on_a_synthetic_rig_capture(tmp_path):
         np.testing.assert_allclose(img.cam_from_world().rotation.matrix(), r.T, atol=1e-9)
         np.testing.assert_allclose(img.cam_from_world().translation, -r.T @ t[k], atol=1e-9)
     doc = json.loads((tmp_path / "nerfstudio" / "transforms.json").read_text())
+    assert doc["camera_model"] == "OPENCV"
     for fr in doc["frames"]:
         k = row[fr["image_id"]]
         m = np.eye(4)

@@ -5,9 +5,12 @@
   z back): ``world_from_cam @ diag(1, -1, -1, 1)`` of the dataset's OpenCV-axis pose, in the dataset's own
   world frame (no axis swap, no re-centring, no scaling: nerfstudio's own COLMAP importer swaps world axes and
   records ``applied_transform``; this export needs neither and writes none).
-- Intrinsics per frame: ``fl_x fl_y cx cy w h`` and ``camera_model`` ``OPENCV`` (``k1 k2 p1 p2``; the pinhole
-  and radial COLMAP models map onto it with zeros) or ``OPENCV_FISHEYE`` (``k1 k2 k3 k4``). Other COLMAP
-  models are refused rather than approximated, as are rows without intrinsics.
+- Intrinsics per frame: ``fl_x fl_y cx cy w h`` and the distortion of ``camera_model`` ``OPENCV`` (``k1 k2
+  p1 p2``; the pinhole and radial COLMAP models map onto it with zeros) or ``OPENCV_FISHEYE`` (``k1 k2 k3
+  k4``). Other COLMAP models are refused rather than approximated, as are rows without intrinsics.
+- nerfstudio reads ``camera_model`` at the top level only (one per file), so a dataset with both kinds of
+  camera gets one file per kind, ``transforms_opencv.json`` and ``transforms_opencv_fisheye.json`` (pass
+  either to ``--data``); otherwise it is the one ``transforms.json``.
 - ``file_path`` is relative to DEST (``images/<NAME>``); ``train_filenames`` / ``val_filenames`` /
   ``test_filenames`` list the rows of those labels in the named split (or ``source_split``); rows labelled
   otherwise (buffer, unassigned) are in ``frames`` but in none of the lists. Each frame also carries its
@@ -65,23 +68,24 @@ def write_nerfstudio(ds: Dataset, tmp: Path, split: str | None) -> list[Path]:
     f = ds.frames
     rows = np.arange(f.num_rows)
     cams = intrinsics(ds, rows, "nerfstudio", need_params=True)
-    q, t = pose_arrays(f)
-    mats = opengl_world_from_cam(q, t)
+    mats = opengl_world_from_cam(*pose_arrays(f))
     names = export_names(ds)
     groups, ids, paths = split_groups(ds, split), column_array(f, "image_id"), column_array(f, "image_path")
     fields = {c: camera_fields(*c) for c in dict.fromkeys(cams)}
-    frames, lists = [], {"train": [], "val": [], "test": []}  # type: ignore[var-annotated]
+    docs: dict[str, dict[str, Any]] = {}
     for r in rows:
         rel = f"images/{names[r]}"
-        frames.append({"file_path": rel, "transform_matrix": mats[r].tolist(), **fields[cams[r]],
-                       "image_id": ids[r], "split": groups[r]})
-        if groups[r] in lists:
-            lists[groups[r]].append(rel)
+        cam = fields[cams[r]]
+        doc = docs.setdefault(cam["camera_model"], {"camera_model": cam["camera_model"], "frames": []})
+        doc["frames"].append({"file_path": rel, "transform_matrix": mats[r].tolist(), **cam,
+                              "image_id": ids[r], "split": groups[r]})
+        if groups[r] in ("train", "val", "test"):
+            doc.setdefault(f"{groups[r]}_filenames", []).append(rel)
         link_image(ds, paths[r], tmp / rel)
-    doc: dict[str, Any] = {"frames": frames}
-    for label, files in lists.items():
-        if files:
-            doc[f"{label}_filenames"] = files
-    # json writes floats with repr: every number reads back as the same float64
-    (tmp / "transforms.json").write_text(json.dumps(doc, indent=1) + "\n")
-    return [Path("transforms.json")]
+    written = []
+    for model, doc in docs.items():
+        rel_json = Path("transforms.json" if len(docs) == 1 else f"transforms_{model.lower()}.json")
+        # json writes floats with repr: every number reads back as the same float64
+        (tmp / rel_json).write_text(json.dumps(doc, indent=1) + "\n")
+        written.append(rel_json)
+    return written
