@@ -2,7 +2,7 @@
 training images, and an interactive 3-D view of the cameras that works offline inside the page.
 
 ``pictures_plot`` collects the inputs during validation (like the other plot inputs of a Report, they stay
-out of the JSON); ``draw_pictures`` turns them into section fields when the report is drawn:
+out of the JSON); ``add_pictures`` turns them into section fields when the report is drawn:
 
     "images": [{"title": str, "items": [{"caption": str, "jpeg_base64": str}]}],   # one strip per group
     "view3d": {"traces": [{"name", "color", "x", "y", "z"}], "rays": {...}, "shown_of_total": [n, N]}
@@ -110,12 +110,13 @@ def _view3d(plot: dict[str, Any]) -> dict[str, Any]:
     return {"traces": traces, "rays": rays, "shown_of_total": [int(len(keep)), int(n)]}
 
 
-def draw_pictures(plot: dict[str, Any]) -> dict[str, Any]:
-    """Section fields (``images``, ``view3d``, ``text``) from the inputs of ``pictures_plot``."""
-    strips = _strips(plot)
-    text = [] if strips else ["No image could be shown: the dataset has no readable images (poses only), or "
-                              "Pillow ([3d] extra) is not installed."]
-    return {"images": strips, "view3d": _view3d(plot), "text": text}
+def add_pictures(section: dict[str, Any], plot: dict[str, Any]) -> None:
+    """Fill ``section``'s ``images`` and ``view3d`` (and say so in its text when no image could be shown)
+    from the inputs of ``pictures_plot``."""
+    section["images"], section["view3d"] = _strips(plot), _view3d(plot)
+    if not section["images"]:
+        section["text"] = [*section.get("text", []), "No image could be shown: the dataset has no readable "
+                           "images (poses only), or Pillow ([3d] extra) is not installed."]
 
 
 def render_pictures(section: dict[str, Any]) -> str:

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import LsiError, MissingExtraError, OutputExistsError
-from lsi_tools.validate.pictures import PICTURE_CSS, draw_pictures, page_scripts, render_pictures
+from lsi_tools.validate.pictures import PICTURE_CSS, add_pictures, page_scripts, render_pictures
 
 MAX_MAP_POINTS = 20_000  # positions drawn on the map (sampled per label); the numbers use every image
 MAX_ARROWS = 1_500       # viewing directions drawn
@@ -55,9 +55,7 @@ def build_document(report: Any, figures: bool = True) -> dict[str, Any]:
         for plot in report.plots:
             sec = by_id.get(plot["section"])
             if sec is not None and plot["kind"] == "pictures":
-                extra = draw_pictures(plot)
-                sec["text"] = [*sec.get("text", []), *extra.pop("text")]
-                sec.update(extra)
+                add_pictures(sec, plot)
             elif sec is not None:
                 sec["figures"].append(draw(plot, sec))
     return doc
@@ -255,10 +253,8 @@ def _map(plot: dict[str, Any]) -> dict[str, Any]:
         ax.quiver(xy[k, 0], xy[k, 1], d[k, 0], d[k, 1], color=COLOURS.get(n, "#8c564b"), angles="xy",
                   scale_units="xy", scale=1.0 / arrow, width=0.0015, headwidth=3, alpha=0.6, zorder=1)
     if len(xy):  # equal aspect on tight limits: the axes box takes the data's shape, no empty range
-        lo, hi = xy.min(axis=0), xy.max(axis=0)
-        pad = 0.03 * max(float(np.max(hi - lo)), 1e-9) + arrow
-        ax.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax.set_ylim(lo[1] - pad, hi[1] + pad)
+        pad = 0.03 * span + arrow
+        ax.set(xlim=(xy[:, 0].min() - pad, xy[:, 0].max() + pad), ylim=(xy[:, 1].min() - pad, xy[:, 1].max() + pad))
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
