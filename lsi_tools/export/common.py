@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lsi_tools.core.checked import open_split
 from lsi_tools.core.errors import LsiError
-from lsi_tools.core.io import Dataset, read_split
+from lsi_tools.core.io import Dataset
 from lsi_tools.core.schema import column_array
 
 # What a frame's image file is called in its source when the dataset carries no image_path.
@@ -27,7 +28,7 @@ def split_groups(ds: Dataset, split: str | None) -> np.ndarray:
     ids = column_array(ds.frames, "image_id")
     if split is None:
         return column_array(ds.frames, "source_split")
-    table, _ = read_split(ds.root, split)
+    table, _ = open_split(ds, split)
     lookup = dict(zip(table.column("image_id").to_pylist(), table.column("split").to_pylist(), strict=True))
     return np.array([lookup.get(i) for i in ids], dtype=object)
 
@@ -82,3 +83,18 @@ def link_image(ds: Dataset, rel: str | None, dest: Path) -> None:
     if src.is_file():
         dest.parent.mkdir(parents=True, exist_ok=True)
         os.symlink(src, dest)
+
+
+def export_names(ds: Dataset) -> list[str]:
+    """Image names under DEST: ``source_names``, prefixed by the scene when the dataset has several (two
+    Cambridge scenes both have ``seq1/frame00001.png``); refuses names that would leave DEST or repeat."""
+    names = source_names(ds)
+    scene = column_array(ds.frames, "scene")
+    if len(set(scene)) > 1:
+        names = [f"{s}/{n}" for s, n in zip(scene, names, strict=True)]
+    names = [safe_relative(n) for n in names]
+    if len(set(names)) < len(names):
+        seen: set[str] = set()
+        dup = next(n for n in names if n in seen or seen.add(n))  # type: ignore[func-returns-value]
+        raise LsiError(f"cannot export: two images would both be called {dup!r}")
+    return names
