@@ -107,3 +107,29 @@ def test_base_manifest_has_what_validate_requires(tmp_path):
     # io fills schema_version, pose_convention, images, created and counts
     missing = {f.message.split("'")[1] for f in check_manifest(m)}
     assert missing == {"schema_version", "pose_convention", "images", "created", "counts"}
+
+
+def test_find_images_and_single_camera_columns(tmp_path):
+    from lsi_tools.ingest.kit import find_images, single_camera_columns
+
+    write_png(tmp_path / "seq1" / "a.png", 8, 6)
+    imgs = find_images(tmp_path, ["seq1/./a.png", "b.jpg"], where)
+    assert imgs.rel.tolist() == ["seq1/a.png", "b.jpg"] and imgs.missing == 1
+    assert imgs.widths == [8, None] and imgs.out_paths() == ["images/seq1/a.png", None]
+    q = np.array([[-1.0, 0, 0, 0], [0.0, 0, 0, 1]])  # w < 0 becomes canonical
+    cols = single_camera_columns("fmt", "sc", imgs, q, np.zeros((2, 3)))
+    assert cols["image_id"] == ["sc/seq1/a", "sc/b"] == cols["location_id"]
+    assert cols["sequence"] == ["seq1", ""] and cols["camera_id"] == ["cam0", "cam0"]
+    assert cols["image_path"] == ["images/sc/seq1/a.png", None]
+    np.testing.assert_array_equal(cols["world_from_cam_q"], [[1, 0, 0, 0], [0, 0, 0, 1]])
+
+
+def test_row_and_first_line_checks():
+    from lsi_tools.ingest.kit import expect_first_line, refuse_non_finite
+
+    with pytest.raises(SourceLayoutError) as e:
+        refuse_non_finite(np.array([[0.0, 1], [np.inf, 0]]), where, "position")
+    assert e.value.line == 11 and "a finite position" in str(e.value)
+    expect_first_line("f.txt", b"# v1\r\nrest", "# v1")
+    with pytest.raises(SourceLayoutError, match="first line '# v1'"):
+        expect_first_line("f.txt", b"\xef\xbb\xbf# v1\n", "# v1")

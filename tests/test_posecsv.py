@@ -72,9 +72,9 @@ def test_images_are_found_sized_and_linked(tmp_path):
     f = write_csv(src / "p.csv", "image,qw,qx,qy,qz,cx,cy,cz", ["a/1.png,1,0,0,0,0,0,0", "a/2.png,1,0,0,0,1,0,0"])
     assert convert("csv", f, tmp_path / "out", "--rotation", "world_from_cam").code == 0
     ds, _, _ = frames(tmp_path / "out")
-    assert ds.frames.column("image_path").to_pylist() == ["images/a/1.png", None]
+    assert ds.frames.column("image_path").to_pylist() == ["images/csv/a/1.png", None]
     assert ds.frames.column("width").to_pylist() == [64, None]
-    assert (tmp_path / "out" / "images" / "a" / "1.png").resolve() == (src / "a" / "1.png").resolve()
+    assert (tmp_path / "out" / "images" / "csv" / "a" / "1.png").resolve() == (src / "a" / "1.png").resolve()
     assert ds.manifest["notes"] == ["1 of 2 images missing (poses kept)"]
 
 

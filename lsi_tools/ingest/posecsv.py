@@ -23,9 +23,16 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
-from lsi_tools.core.geometry import invert, quat_canonical
+from lsi_tools.core.geometry import invert
 from lsi_tools.ingest.base import FrameChunk, option
-from lsi_tools.ingest.kit import SourceRoot, base_manifest, image_sizes, sha256_file, unit_quaternions
+from lsi_tools.ingest.kit import (
+    base_manifest,
+    find_images,
+    refuse_non_finite,
+    sha256_file,
+    single_camera_columns,
+    unit_quaternions,
+)
 from lsi_tools.ingest.readers.text_table import header_fields, read_table, row_line
 
 QUAT = ("qw", "qx", "qy", "qz")
@@ -63,34 +70,18 @@ class PoseCsv:
 
         q = unit_quaternions(np.stack([cols[c] for c in QUAT], 1), locate).q
         t = np.stack([cols[c] for c in pos], 1)
-        if not np.isfinite(t).all():
-            raise SourceLayoutError(path, locate(int(np.flatnonzero(~np.isfinite(t).all(1))[0]))[1],
-                                    "a finite position", "NaN or infinity")
+        refuse_non_finite(t, locate, "position")
         if self.rotation == "cam_from_world":  # world_from_cam is its inverse; a centre stays a centre
             q, t_inv = invert(q, t)
             t = t if pos == CENTRE else t_inv
         # (the translation of world_from_cam is the camera centre: nothing to do for world_from_cam)
-        root = SourceRoot(path.parent)
-        rel = root.clean(cols["image"], locate)
-        root.refuse_duplicates(rel, locate)
-        exists = root.find(rel, locate)
-        sources = root.sources(rel, exists)
-        n = len(rel)
-        stems = [r.rsplit(".", 1)[0] for r in rel.tolist()]
-        widths, heights = image_sizes(sources)
-        ids = [f"{self.scene}/{s}" for s in stems]
-        self._state.update(files={path.name: sha256_file(path)}, missing=n - int(exists.sum()), n=n)
-        columns: dict[str, Any] = {
-            "image_id": ids, "dataset": ["csv"] * n, "scene": [self.scene] * n, "location_id": ids,
-            "sequence": cols["sequence"] if "sequence" in cols else [r.rpartition("/")[0] for r in rel.tolist()],
-            "camera_id": cols["camera"] if "camera" in cols else ["cam0"] * n,
-            "world_from_cam_q": quat_canonical(q), "world_from_cam_t": t, "is_ceiling": np.zeros(n, bool),
-            "width": widths, "height": heights,
-            "image_path": [f"images/{r}" if e else None for r, e in zip(rel.tolist(), exists, strict=True)],
-        }
+        images = find_images(path.parent, cols["image"], locate)
+        self._state.update(files={path.name: sha256_file(path)}, missing=images.missing, n=len(images.rel))
+        columns = single_camera_columns("csv", self.scene, images, q, t, camera=cols.get("camera"),
+                                        sequence=cols.get("sequence"))
         if "split" in cols:
             columns["source_split"] = cols["split"]
-        yield FrameChunk(columns, sources)
+        yield FrameChunk(columns, images.sources)
 
     def manifest(self) -> dict[str, Any]:
         s = self._state
