@@ -33,7 +33,9 @@ PER_SPLIT = 6          # sample images per split label
 PAIRS = 6              # test images nearest to a training image, each beside it
 MAX_3D_POINTS = 20_000
 MAX_RAYS = 2_000
-COLOURS = {"train": "#1f77b4", "test": "#d62728", "val": "#2ca02c", "buffer": "#ff7f0e", "(none)": "#9a9a9a"}
+# The split colours of every figure of the report (the maps and bars in report.py take them from here).
+COLOURS = {"train": "#1f77b4", "test": "#d62728", "val": "#2ca02c", "buffer": "#9a9a9a", "(none)": "#d9d9d9",
+           "frames": "#333333"}
 
 
 def pictures_plot(frames: pa.Table, root: Path, labels: np.ndarray, test_rows: np.ndarray,

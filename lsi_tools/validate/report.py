@@ -37,13 +37,11 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import LsiError, MissingExtraError, OutputExistsError
-from lsi_tools.validate.pictures import PICTURE_CSS, add_pictures, page_scripts, render_pictures
+from lsi_tools.validate.pictures import COLOURS, PICTURE_CSS, add_pictures, page_scripts, render_pictures
 
 MAX_MAP_POINTS = 20_000  # positions drawn on the map (sampled per label); the numbers use every image
 MAX_ARROWS = 1_500       # viewing directions drawn
 MAX_BARS = 40            # categories in a bar chart (the largest ones; the table keeps all)
-COLOURS = {"train": "#1f77b4", "test": "#d62728", "val": "#2ca02c", "buffer": "#9a9a9a", "(none)": "#d9d9d9",
-           "frames": "#333333"}
 
 
 # --------------------------------------------------------------------------- document
