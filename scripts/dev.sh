@@ -20,6 +20,16 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
     fi
 fi
 
+# Debian's chromium renders the report pages in tests/test_browser.py (skipped, with the reason, without it).
+if ! command -v chromium >/dev/null 2>&1; then
+    if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
+        echo "installing chromium (the browser test of the report pages)" >&2
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+    else
+        echo "chromium is missing; the browser test will be skipped. Run: sudo apt-get install -y chromium" >&2
+    fi
+fi
+
 # The stamp holds a hash of pyproject.toml: any change to the dependencies reinstalls (mtimes are unreliable).
 stamp="$venv/.lsi-setup-done"
 want="$(sha256sum pyproject.toml | cut -d' ' -f1)"

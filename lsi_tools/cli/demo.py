@@ -35,9 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _step(argv: list[str]) -> int:
+def _step(argv: list[str], quiet: bool = False) -> int:
     from lsi_tools.cli import main
 
+    if quiet:
+        return main([*argv, "-q"])
     out.print(f"[bold]$ lsi {' '.join(argv)}[/bold]")
     return main(argv)
 
@@ -45,43 +47,52 @@ def _step(argv: list[str]) -> int:
 def run(args: argparse.Namespace) -> int:
     from lsi_tools.synth.check import compare_to_ground_truth
 
+    quiet = getattr(args, "quiet", False)
+
+    def step(argv: list[str]) -> int:
+        return _step(argv, quiet)
+
+    def show(text: str) -> None:
+        if not quiet:
+            out.print(text)
+
     d: Path = args.dir
     cap, ds, rig_ds = d / "capture", d / "dataset", d / "dataset-rig"
     ow = ["--overwrite"] if args.overwrite else []
     w, h = args.image_size
-    rc = _step(["synth", str(cap), "--locations", str(args.locations), "--image-size", f"{w}x{h}",
+    rc = step(["synth", str(cap), "--locations", str(args.locations), "--image-size", f"{w}x{h}",
                 "--seed", str(args.seed), *ow])
-    rc = rc or _step(["convert", "navvis-indoor", str(cap), str(ds), *ow])
-    rc = rc or _step(["convert", "rig", "--rig", str(cap / "rig.yaml"), "--trajectory", str(cap / "trajectory.txt"),
+    rc = rc or step(["convert", "navvis-indoor", str(cap), str(ds), *ow])
+    rc = rc or step(["convert", "rig", "--rig", str(cap / "rig.yaml"), "--trajectory", str(cap / "trajectory.txt"),
                       "--images", str(cap / "images.txt"), "--georef", str(cap / "georef.yaml"), str(rig_ds), *ow])
     if rc:
         return rc
     for name, path in (("navvis-indoor", ds), ("rig", rig_ds)):
         c = compare_to_ground_truth(cap, path)
-        out.print(f"  {name} vs ground truth: {c['frames']} frames, largest error "
+        show(f"  {name} vs ground truth: {c['frames']} frames, largest error "
                   f"{c['max_position_error_m']:.1e} m, {c['max_rotation_error_deg']:.1e} deg")
     reports = []
     for name, mode in SPLITS:
-        rc = _step(["split", str(ds), "--name", name, *mode, *ow])
+        rc = step(["split", str(ds), "--name", name, *mode, *ow])
         html, js = d / f"report-{name}.html", d / f"report-{name}.json"
-        rc = rc or _step(["validate", str(ds), "--split", name, "--html", str(html), "--json", str(js), *ow])
+        rc = rc or step(["validate", str(ds), "--split", name, "--html", str(html), "--json", str(js), *ow])
         if rc:
             return rc
         reports.append(html)
     if args.no_train:
-        out.print("regressor skipped (--no-train)")
+        show("regressor skipped (--no-train)")
     elif importlib.util.find_spec("torch") is None:
-        out.print("regressor skipped: it needs the [torch] extra (pip install 'lsi-tools[torch]')")
+        show("regressor skipped: it needs the [torch] extra (pip install 'lsi-tools[torch]')")
     else:
         model = d / "models" / f"{TRAIN_SPLIT}-lstm.pt"
-        rc = _step(["train", str(ds), "--split", TRAIN_SPLIT, "--model", str(model), "--epochs", str(args.epochs),
+        rc = step(["train", str(ds), "--split", TRAIN_SPLIT, "--model", str(model), "--epochs", str(args.epochs),
                     *ow])
-        rc = rc or _step(["evaluate", str(ds), "--split", TRAIN_SPLIT, "--model", str(model),
+        rc = rc or step(["evaluate", str(ds), "--split", TRAIN_SPLIT, "--model", str(model),
                           "--report", str(d / f"report-{TRAIN_SPLIT}.json"),
                           "--html", str(d / f"report-{TRAIN_SPLIT}.html"), *ow])
         if rc:
             return rc
-    out.print(f"demo done in {d}: capture {cap}, dataset {ds}")
+    show(f"demo done in {d}: capture {cap}, dataset {ds}")
     for html in reports:
-        out.print(f"  report: {html.resolve()}")
+        show(f"  report: {html.resolve()}")
     return 0

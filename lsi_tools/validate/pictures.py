@@ -144,7 +144,8 @@ def _json_script(v: dict[str, Any]) -> str:
 
 
 # A small orbit viewer on a 2-D canvas: orthographic projection, drag to turn, wheel to zoom. No library, so
-# the page stays small and opens offline; the legend is HTML beside the canvas, never over the points.
+# the page stays small and opens offline; the legend is HTML beside the canvas, never over the points. After
+# each draw the canvas carries data-drawn = the cameras that landed inside it (the browser test reads it).
 _DRAW_JS = """(function(){document.querySelectorAll('script.view3d-data').forEach(function(s){
 var d=JSON.parse(s.textContent),box=s.previousElementSibling,cv=document.createElement('canvas'),
 lg=document.createElement('div');cv.width=760;cv.height=540;cv.className='view3d-canvas';lg.className='legend';
@@ -162,8 +163,9 @@ return [cv.width/2+s*u,cv.height/2-s*(sp*v+cp*z)];}
 function draw(){g.fillStyle='#fff';g.fillRect(0,0,cv.width,cv.height);g.strokeStyle='rgba(80,80,80,.5)';
 g.beginPath();var R=d.rays;for(var i=0;i+1<R.x.length;i+=3){if(R.x[i]===null)continue;
 var a=pr(R.x[i],R.y[i],R.z[i]),b=pr(R.x[i+1],R.y[i+1],R.z[i+1]);g.moveTo(a[0],a[1]);g.lineTo(b[0],b[1]);}
-g.stroke();P.forEach(function(a,k){g.fillStyle=d.traces[k].color;for(var i=0;i<a.length;i+=3){
-var q=pr(a[i],a[i+1],a[i+2]);g.fillRect(q[0]-1.5,q[1]-1.5,3,3);}});}
+g.stroke();var shown=0;P.forEach(function(a,k){g.fillStyle=d.traces[k].color;for(var i=0;i<a.length;i+=3){
+var q=pr(a[i],a[i+1],a[i+2]);g.fillRect(q[0]-1.5,q[1]-1.5,3,3);if(q[0]>=0&&q[0]<=cv.width&&q[1]>=0&&
+q[1]<=cv.height)shown++;}});cv.setAttribute('data-drawn',shown);}
 var drag=null;cv.addEventListener('mousedown',function(e){drag=[e.clientX,e.clientY];});
 window.addEventListener('mouseup',function(){drag=null;});
 window.addEventListener('mousemove',function(e){if(!drag)return;yaw+=(e.clientX-drag[0])*0.01;
