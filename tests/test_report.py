@@ -8,6 +8,7 @@ import json
 import re
 
 import numpy as np
+import pyarrow as pa
 import pytest
 from frames_factory import grid_frames, minimal_manifest
 
@@ -177,3 +178,23 @@ def test_figure_helpers_for_later_sections(written, tmp_path):
     jj.write_text(written[1].read_text())
     report.add_section(jj, {"id": "train", "title": "Training", "figures": [entry]}, html_path=hh)
     assert entry["png_base64"] in hh.read_text()
+
+
+def test_a_geo_referenced_map_gets_a_lat_lon_graticule(tmp_path):
+    pytest.importorskip("matplotlib")
+    from lsi_tools.validate import validate_dataset
+
+    f = grid_frames(6, 1)
+    t = np.array([[x, (x % 3) * 2.0, 1.5] for x in range(6)], dtype=float)
+    i = f.schema.get_field_index("world_from_cam_t")
+    f = f.set_column(i, f.schema.field(i), pa.FixedSizeListArray.from_arrays(pa.array(t.ravel()), 3))
+    plain = io.write_dataset(tmp_path / "plain", f, minimal_manifest())
+    lat, lon = 48.1 + t[:, 1] * 9e-6, 11.5 + t[:, 0] * 1.3e-5  # a local affine map of x, y
+    for name, v in (("lat", lat), ("lon", lon)):
+        j = f.schema.get_field_index(name)
+        f = f.set_column(j, f.schema.field(j), pa.array(v))
+    geo = io.write_dataset(tmp_path / "geo", f, minimal_manifest())
+    for ds, expect in ((plain, False), (geo, True)):
+        doc = report.build_document(validate_dataset(ds.root))
+        fig = next(s for s in doc["sections"] if s["id"] == "overview")["figures"][0]
+        assert fig["data"]["latlon_graticule"] is expect

@@ -183,3 +183,27 @@ PICTURE_CSS = (".strip{display:flex;flex-wrap:wrap;gap:6px}.thumb{margin:0;width
 def page_scripts(doc: dict[str, Any]) -> str:
     """The viewer's code, once, when a section of ``doc`` has a 3-D view (else an empty string)."""
     return f"<script>{_DRAW_JS}</script>" if any(s.get("view3d") for s in doc.get("sections", [])) else ""
+
+
+def draw_graticule(ax: Any, xy: np.ndarray, latlon: np.ndarray) -> bool:
+    """Dashed lines of constant latitude and longitude over a map in world metres, labelled in degrees.
+
+    lat/lon come from the frames themselves through an affine fit on (x, y); over a building or a town a
+    projected CRS is affine to far below the labels' 1e-5 deg. Where the fit is not that good (a tilted
+    geo-reference, where height matters) or the cameras lie on a line, no graticule is drawn (returns False).
+    """
+    ok = np.isfinite(latlon).all(axis=1)
+    a = np.c_[xy[ok], np.ones(int(ok.sum()))]
+    if ok.sum() < 3 or np.linalg.matrix_rank(a) < 3:
+        return False
+    coef, *_ = np.linalg.lstsq(a, latlon[ok], rcond=None)
+    if np.abs(a @ coef - latlon[ok]).max() > 1e-6:
+        return False
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    gx, gy = np.meshgrid(np.linspace(x0, x1, 40), np.linspace(y0, y1, 40))
+    grid = np.c_[gx.ravel(), gy.ravel(), np.ones(gx.size)] @ coef
+    for k, name in ((0, "lat"), (1, "lon")):
+        cs = ax.contour(gx, gy, grid[:, k].reshape(gx.shape), levels=4, colors="#8a8a8a", linewidths=0.6,
+                        linestyles="dashed", zorder=0)
+        ax.clabel(cs, fmt=lambda v, n=name: f"{n} {v:.5f}", fontsize=6)
+    return True

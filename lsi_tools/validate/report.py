@@ -37,7 +37,14 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import LsiError, MissingExtraError, OutputExistsError
-from lsi_tools.validate.pictures import COLOURS, PICTURE_CSS, add_pictures, page_scripts, render_pictures
+from lsi_tools.validate.pictures import (
+    COLOURS,
+    PICTURE_CSS,
+    add_pictures,
+    draw_graticule,
+    page_scripts,
+    render_pictures,
+)
 
 MAX_MAP_POINTS = 20_000  # positions drawn on the map (sampled per label); the numbers use every image
 MAX_ARROWS = 1_500       # viewing directions drawn
@@ -256,14 +263,15 @@ def _map(plot: dict[str, Any]) -> dict[str, Any]:
         pad = 0.03 * span + arrow
         ax.set(xlim=(xy[:, 0].min() - pad, xy[:, 0].max() + pad), ylim=(xy[:, 1].min() - pad, xy[:, 1].max() + pad))
     ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel("x (m)")
+    grid = "latlon" in plot and draw_graticule(ax, xy, np.asarray(plot["latlon"], np.float64))
+    ax.set_xlabel("x (m)" + ("; dashed: latitude and longitude (deg)" if grid else ""))
     ax.set_ylabel("y (m)")
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0, fontsize=8, markerscale=2)
     ax.set_title("Camera positions from above, arrows = viewing direction")
     total = sum(v[1] for v in shown.values())
     drawn = sum(v[0] for v in shown.values())
     title = "Top-down map" + (f" (showing {drawn} of {total} images)" if drawn < total else "")
-    return {"title": title, "png_base64": _png(fig), "data": {"shown_of_total": shown}}
+    return {"title": title, "png_base64": _png(fig), "data": {"shown_of_total": shown, "latlon_graticule": grid}}
 
 
 def _hist(plot: dict[str, Any]) -> dict[str, Any]:

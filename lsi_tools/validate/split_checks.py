@@ -56,8 +56,12 @@ def count_table(title: str, key_name: str, keys: np.ndarray, labels: np.ndarray)
 def map_plot(section: str, frames: pa.Table, labels: np.ndarray) -> dict[str, Any]:
     """Inputs of the top-down map: camera centres and viewing directions (x, y) with their labels."""
     q, t = pose_arrays(frames)
-    return {"section": section, "kind": "map", "xy": t[:, :2], "dir": optical_axis(q)[:, :2],
-            "labels": np.where(labels == "", NO_SPLIT, labels).astype(str)}
+    out = {"section": section, "kind": "map", "xy": t[:, :2], "dir": optical_axis(q)[:, :2],
+           "labels": np.where(labels == "", NO_SPLIT, labels).astype(str)}
+    if frames.column("lat").null_count < frames.num_rows:  # geo-referenced: the map gets a lat/lon graticule
+        out["latlon"] = np.stack([frames.column(c).to_numpy(zero_copy_only=False).astype(float)
+                                  for c in ("lat", "lon")], 1)
+    return out
 
 
 def _location_findings(frames: pa.Table, labels: np.ndarray, row_loc: np.ndarray, loc_ids: np.ndarray,
