@@ -82,3 +82,14 @@ def non_empty(text: str) -> str:
     if not text.strip():
         raise argparse.ArgumentTypeError("expected a non-empty value")
     return text
+
+
+def float_in(lo: float, hi: float) -> Callable[[str | float], float]:
+    """A finite float type with inclusive bounds."""
+    def parse(text: str | float) -> float:
+        v = finite_float(text)
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"expected a number between {lo:g} and {hi:g}, got {text!r}")
+        return v
+    parse.__name__ = "number"
+    return parse
