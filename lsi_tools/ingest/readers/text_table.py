@@ -4,7 +4,12 @@ A parse goes through pyarrow's CSV reader first (fast); when that refuses the te
 finds the exact line and says what was expected, or accepts layouts the fast path cannot (several spaces,
 tabs, spaces in paths). Lines that are empty or start with ``#`` are skipped. Column kinds: ``f`` float64,
 ``i`` int64, ``s`` string, ``r`` the rest of the line (a string), ``t`` decimal seconds -> exact int64
-nanoseconds (digit by digit: epoch seconds in a float64 keep only about 0.2 us).
+nanoseconds (digit by digit: epoch seconds in a float64 keep only about 0.2 us), ``x`` a column that is
+present but not read (no array is returned for it).
+
+Text is UTF-8, strictly: a byte that is not refuses the file at its line, in both paths. Integers and
+timestamps must fit int64 (nanoseconds: within about 292 years of 1970); one that does not is refused at
+its line, never wrapped.
 """
 
 from __future__ import annotations
@@ -20,6 +25,19 @@ from lsi_tools.core.errors import SourceLayoutError
 _COMMENT = re.compile(rb"(?m)^[ \t]*#[^\n]*")
 _RUN_WS = re.compile(rb"[ \t]+")
 _EDGE_WS = re.compile(rb"(?m)^ | (?=\r?$)")
+_INT64 = (-(1 << 63), (1 << 63) - 1)
+_MAX_WHOLE_S = 9_223_372_035  # whole seconds whose nanoseconds (plus a fraction) surely fit int64
+_RANGE = "a value within the int64 range (timestamps: within about 292 years of 1970 in nanoseconds)"
+
+
+def decode_utf8(path: Path, data: bytes) -> str:
+    """``data`` as UTF-8, strictly; a byte that is not UTF-8 is refused at its line."""
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        col = e.start - data.rfind(b"\n", 0, e.start)
+        raise SourceLayoutError(path, line, "UTF-8 text", f"the byte 0x{data[e.start]:02x} at column {col}") from None
 
 
 def row_line(data: bytes, row: int) -> int:
@@ -59,16 +77,17 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
         text = _EDGE_WS.sub(b"", _RUN_WS.sub(b" ", text))   # numbers only: any run of blanks is one separator
     types = {"f": pa.float64(), "i": pa.int64(), "s": pa.string(), "t": pa.string()}
     names = [f"c{i}" for i in range(len(kinds))]
+    read = [(n, k) for n, k in zip(names, kinds, strict=True) if k != "x"]
     try:
         t = pcsv.read_csv(pa.py_buffer(text),
                           read_options=pcsv.ReadOptions(column_names=names, block_size=1 << 24),
                           parse_options=pcsv.ParseOptions(delimiter=sep, quote_char=False),
-                          convert_options=pcsv.ConvertOptions(column_types=dict(zip(names, map(types.get, kinds),
-                                                                                       strict=True))))
+                          convert_options=pcsv.ConvertOptions(column_types={n: types[k] for n, k in read},
+                                                              include_columns=[n for n, _ in read]))
     except (pa.ArrowInvalid, pa.ArrowTypeError):
         return None
     cols = []
-    for name, k in zip(names, kinds, strict=True):
+    for name, k in read:
         c = t.column(name)
         if c.null_count:
             return None
@@ -86,9 +105,11 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
 
 def _slow_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra_ok: bool) -> list[np.ndarray]:
     """Line-by-line reader: the reference behaviour, with the exact line of the first bad row."""
-    conv: dict[str, Callable[[str], object]] = {"f": float, "i": int, "s": str, "r": str, "t": _seconds_to_ns}
+    conv: dict[str, Callable[[str], object]] = {"f": float, "i": _int64, "s": str, "r": str, "t": _seconds_to_ns,
+                                                "x": str}
+    read = [j for j, k in enumerate(kinds) if k != "x"]
     rows: list[list[object]] = []
-    for n, raw in enumerate(data.decode("utf-8", errors="replace").splitlines(), 1):
+    for n, raw in enumerate(decode_utf8(path, data).splitlines(), 1):
         s = raw.strip()
         if not s or s.startswith("#"):
             continue
@@ -102,14 +123,35 @@ def _slow_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra_
             rows.append([conv[k](p) for k, p in zip(kinds, parts, strict=False)])
         except ValueError:
             raise SourceLayoutError(path, n, what, repr(s[:80])) from None
+        except OverflowError:
+            bad = next(p for k, p in zip(kinds, parts, strict=False) if k in "it" and _overflows(conv[k], p))
+            raise SourceLayoutError(path, n, _RANGE, repr(bad.strip()[:40])) from None
     if not rows:
         raise SourceLayoutError(path, None, what, "no data rows")
     dtypes = {"f": np.float64, "i": np.int64, "s": object, "r": object, "t": np.int64}
-    return [np.array([r[j] for r in rows], dtype=dtypes[k]) for j, k in enumerate(kinds)]
+    return [np.array([r[j] for r in rows], dtype=dtypes[kinds[j]]) for j in read]
+
+
+def _overflows(fn: Callable[[str], object], text: str) -> bool:
+    try:
+        fn(text)
+    except OverflowError:
+        return True
+    except ValueError:
+        return False
+    return False
+
+
+def _int64(text: str) -> int:
+    v = int(text)
+    if not _INT64[0] <= v <= _INT64[1]:
+        raise OverflowError(text)
+    return v
 
 
 def _seconds_to_ns(text: str) -> int:
-    """Decimal seconds -> integer nanoseconds, exactly (a float64 of epoch seconds keeps only ~0.2 us)."""
+    """Decimal seconds -> integer nanoseconds, exactly (a float64 of epoch seconds keeps only ~0.2 us);
+    OverflowError when the nanoseconds do not fit int64 (checked before multiplying: '1e999999' is finite)."""
     from decimal import ROUND_HALF_UP, Decimal, InvalidOperation
 
     try:
@@ -118,7 +160,12 @@ def _seconds_to_ns(text: str) -> int:
         raise ValueError(text) from None
     if not d.is_finite():
         raise ValueError(text)
-    return int((d * 1_000_000_000).to_integral_value(rounding=ROUND_HALF_UP))
+    if abs(d) > _MAX_WHOLE_S + 1:
+        raise OverflowError(text)
+    ns = int((d * 1_000_000_000).to_integral_value(rounding=ROUND_HALF_UP))
+    if not _INT64[0] <= ns <= _INT64[1]:
+        raise OverflowError(text)
+    return ns
 
 
 def _decimal_seconds_to_ns(col: object) -> np.ndarray | None:
@@ -139,19 +186,21 @@ def _decimal_seconds_to_ns(col: object) -> np.ndarray | None:
         tenth_ns = pc.cast(frac, pa.int64()).to_numpy()   # 10 digits: round the 10th like Decimal does
     except (pa.ArrowInvalid, pa.ArrowTypeError):
         return None
-    if (tenth_ns < 0).any():  # '1.+5': a sign after the point
+    if (tenth_ns < 0).any() or (whole > _MAX_WHOLE_S).any():  # '1.+5': a sign after the point; too late
         return None
     return whole * 1_000_000_000 + (tenth_ns + 5) // 10
 
 
 def read_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra: int = 0) -> list[np.ndarray]:
-    """The first ``len(kinds)`` columns of a text table; ``extra`` optional trailing columns are ignored
-    (the fast path is only tried for the exact width, then for each extra width)."""
+    """The columns of a text table whose kind is not ``x``, from the first ``len(kinds)``; ``extra`` optional
+    trailing columns are ignored (the fast path is only tried for the exact width, then for each extra width)."""
+    if not data.isascii():
+        decode_utf8(path, data)  # both paths refuse the same bytes (the fast one would skip '#' lines unread)
     if "r" not in kinds:
         for width in range(len(kinds), len(kinds) + extra + 1):
-            cols = _fast_table(data, kinds + "f" * (width - len(kinds)), sep)
+            cols = _fast_table(data, kinds + "x" * (width - len(kinds)), sep)
             if cols is not None and len(cols[0]):
-                return cols[: len(kinds)]
+                return cols
     elif sep == " ":
         cols = _fast_table(data, kinds.replace("r", "s"), sep)
         if cols is not None and len(cols[0]):

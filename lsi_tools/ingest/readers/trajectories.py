@@ -7,16 +7,20 @@ Trajectories, always returned as ``world_from_device`` (rotation + device centre
 - ``kapture``: ``trajectories.txt`` rows ``timestamp, device_id, qw, qx, qy, qz, tx, ty, tz`` holding
   **device_from_world**; inverted here.
 - ``lamar``: the same file name and columns (plus optional covariance columns) holding **world_from_device**.
+- ``4seasons``: ``GNSSPoses.txt``, ``timestamp_ns, tran_x, tran_y, tran_z, quat_x, quat_y, quat_z, quat_w,
+  scale, fusion_quality, v3``: world_from_cam0 (SLAM world), w LAST, commas, integer ns. The scale column is
+  not applied here (the poses are returned as the file gives them).
 
-kapture and LaMAR timestamps are integers whose unit the file does not state (LaMAR uses microseconds);
-the caller passes the unit.
+Which format a file is comes from its header, by name (``trajectory_header``): columns are read by name in
+any order, and a file whose header or shape fits another format than the chosen one, or several formats,
+is refused, never guessed. kapture and LaMAR timestamps are integers whose unit the file does not state
+(LaMAR uses microseconds); the caller passes the unit.
 
 Timestamps are kept as exact int64 nanoseconds; the table parsing is ``text_table``'s.
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,8 +29,9 @@ import numpy as np
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import invert, quat_normalize
 from lsi_tools.ingest.readers.text_table import read_table, row_line
+from lsi_tools.ingest.readers.trajectory_header import FORMATS, WITH_DEVICE, Layout, trajectory_layout
 
-TRAJECTORY_FORMATS = ("tum", "euroc", "kapture", "lamar")
+TRAJECTORY_FORMATS = FORMATS
 NS_PER_UNIT = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
 QUAT_NORM_TOL = 1e-3  # |norm - 1| above this is not a rounded unit quaternion but a wrong value
 
@@ -43,7 +48,6 @@ class Trajectory:
     @property
     def times_s(self) -> np.ndarray:
         return self.times_ns / 1e9
-
 
 
 def _checked(path: Path, data: bytes, times: np.ndarray, q: np.ndarray, c: np.ndarray,
@@ -68,23 +72,66 @@ def _checked(path: Path, data: bytes, times: np.ndarray, q: np.ndarray, c: np.nd
 
 
 def read_tum(path: Path, data: bytes | None = None) -> Trajectory:
-    data = Path(path).read_bytes() if data is None else data
-    t, x, y, z, qx, qy, qz, qw = read_table(path, data, "tfffffff", " ", "'t tx ty tz qx qy qz qw' (TUM)")
-    q, c = _checked(path, data, t, np.stack([qw, qx, qy, qz], 1), np.stack([x, y, z], 1))
-    return Trajectory(t, q, c, path, "tum")
+    return read_trajectory(path, "tum", data=data)
 
 
 def read_euroc(path: Path, data: bytes | None = None) -> Trajectory:
-    data = Path(path).read_bytes() if data is None else data
-    cols = read_table(path, data, "ifffffff", ",", "'t_ns, px, py, pz, qw, qx, qy, qz, ...' (EuRoC)", extra=12)
-    t, x, y, z, qw, qx, qy, qz = cols
-    q, c = _checked(path, data, t, np.stack([qw, qx, qy, qz], 1), np.stack([x, y, z], 1))
-    return Trajectory(t, q, c, path, "euroc")
+    return read_trajectory(path, "euroc", data=data)
 
 
-def _read_kapture_like(path: Path, data: bytes, fmt: str, device: str | None, unit: str) -> Trajectory:
-    what = f"'timestamp, device_id, qw, qx, qy, qz, tx, ty, tz' ({fmt})"
-    ts, dev, qw, qx, qy, qz, tx, ty, tz = read_table(path, data, "isfffffff", ",", what, extra=36)
+def _describe(layout: Layout) -> str:
+    names = [""] * layout.width
+    for role, i in layout.columns.items():
+        names[i] = {"device": "device_id"}.get(role, role)
+    shown = (", " if layout.sep == "," else " ").join(n or "_" for n in names)
+    return f"{layout.width} columns '{shown}' ({layout.format}" + (
+        f", by the header at line {layout.header_line})" if layout.header_line is not None else ")")
+
+
+def _columns(path: Path, layout: Layout) -> dict[str, np.ndarray]:
+    """Every role's column, read as its kind: time 't' (TUM decimal seconds) or 'i', device 's', the rest
+    'f'; columns without a role are skipped."""
+    kinds = ["x"] * layout.width
+    for role, i in layout.columns.items():
+        kinds[i] = ("t" if layout.format == "tum" else "i") if role == "t" else "s" if role == "device" else "f"
+    cols = read_table(path, layout.data, "".join(kinds), layout.sep, _describe(layout), extra=layout.extra)
+    order = sorted(layout.columns, key=layout.columns.__getitem__)
+    return dict(zip(order, cols, strict=True))
+
+
+def _times_ns(path: Path, data: bytes, ticks: np.ndarray, unit: str) -> np.ndarray:
+    """Integer ticks of ``unit`` -> int64 ns, refusing (at its line) a value that would wrap."""
+    factor = NS_PER_UNIT[unit]
+    if factor == 1:
+        return ticks
+    bad = np.flatnonzero(np.abs(ticks) > np.iinfo(np.int64).max // factor)
+    if len(bad):
+        i = int(bad[0])
+        raise SourceLayoutError(path, row_line(data, i), f"a timestamp in {unit} within the int64 nanosecond "
+                                "range (about 292 years of 1970)", str(int(ticks[i])))
+    return ticks * factor
+
+
+def read_trajectory(path: Path, fmt: str = "auto", device: str | None = None, unit: str = "us",
+                    data: bytes | None = None) -> Trajectory:
+    """Read a trajectory in ``fmt`` (or the one format its header or shape fits: ``trajectory_header``);
+    columns named by a header are read by name; a file that another format fits better is refused."""
+    path = Path(path)
+    if data is None:
+        if not path.is_file():
+            raise SourceLayoutError(path, None, "a trajectory file", "no such file")
+        data = path.read_bytes()
+    if unit not in NS_PER_UNIT:
+        raise SourceLayoutError(path, None, f"a time unit among {', '.join(NS_PER_UNIT)}", unit)
+    layout = trajectory_layout(path, data, fmt, unit)
+    data = layout.data
+    c = _columns(path, layout)
+    q = np.stack([c["qw"], c["qx"], c["qy"], c["qz"]], 1)
+    xyz = np.stack([c["x"], c["y"], c["z"]], 1)
+    if layout.format not in WITH_DEVICE:
+        q, xyz = _checked(path, data, c["t"], q, xyz)
+        return Trajectory(c["t"], q, xyz, path, layout.format)
+    dev = c["device"]
     devices = list(dict.fromkeys(dev.tolist()))
     if device is None:
         if len(devices) > 1:
@@ -94,44 +141,11 @@ def _read_kapture_like(path: Path, data: bytes, fmt: str, device: str | None, un
     rows = np.flatnonzero(dev == device)
     if not len(rows):
         raise SourceLayoutError(path, None, f"poses of device {device!r}", f"devices {', '.join(devices[:6])}")
-    times = ts[rows] * NS_PER_UNIT[unit]
-    q_file, t_file = np.stack([qw, qx, qy, qz], 1)[rows], np.stack([tx, ty, tz], 1)[rows]
-    q_file, t_file = _checked(path, data, times, q_file, t_file, rows)
-    if fmt == "kapture":
+    times = _times_ns(path, data, c["t"], unit)[rows]
+    q_file, t_file = _checked(path, data, times, q[rows], xyz[rows], rows)
+    if layout.format == "kapture":
         q_device_from_world, t_device_from_world = q_file, t_file
         q_world_from_device, centre = invert(q_device_from_world, t_device_from_world)
     else:  # LaMAR: the same columns already hold world_from_device
         q_world_from_device, centre = q_file, t_file
-    return Trajectory(times, q_world_from_device, centre, path, fmt, device)
-
-
-def read_trajectory(path: Path, fmt: str = "auto", device: str | None = None, unit: str = "us") -> Trajectory:
-    """Read a trajectory in ``fmt`` (or detect it: see ``detect_trajectory_format``)."""
-    path = Path(path)
-    if not path.is_file():
-        raise SourceLayoutError(path, None, "a trajectory file", "no such file")
-    data = path.read_bytes()
-    fmt = detect_trajectory_format(path, data) if fmt == "auto" else fmt
-    if fmt == "tum":
-        return read_tum(path, data)
-    if fmt == "euroc":
-        return read_euroc(path, data)
-    if fmt in ("kapture", "lamar"):
-        return _read_kapture_like(path, data, fmt, device, unit)
-    raise SourceLayoutError(path, None, f"a trajectory format among {', '.join(TRAJECTORY_FORMATS)}", fmt)
-
-
-def detect_trajectory_format(path: Path, data: bytes) -> str:
-    """kapture files announce themselves ('# kapture format: ...'); a LaMAR trajectories.txt looks the same
-    without that line, so a comma file named trajectories.txt without it is ambiguous and refused."""
-    lines = data[:4096].splitlines()
-    if lines and b"kapture format" in lines[0]:
-        return "kapture"
-    first = next((ln.strip() for ln in lines if ln.strip() and not ln.lstrip().startswith(b"#")), b"")
-    if b"," in first:
-        fields = first.split(b",")
-        if len(fields) > 1 and not re.fullmatch(rb"\s*[-+0-9.eE]+\s*", fields[1]):
-            raise SourceLayoutError(path, None, "--trajectory-format kapture (device_from_world) or lamar "
-                                    "(world_from_device): the file does not say which", "a device-id column")
-        return "euroc"
-    return "tum"
+    return Trajectory(times, q_world_from_device, centre, path, layout.format, device)
