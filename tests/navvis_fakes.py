@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 POSE = """\t<pose>
@@ -54,4 +55,29 @@ def tiny_release(root: Path, scan: str = "2020-01-01_10.00.00", n_loc: int = 3) 
     write_poses(root / "poses" / f"{scan}_poses.xml",
                 [sideways_rig_pose(i, k) for i in range(n_loc) for k in range(2)])
     write_georef(root / "geo-reference.xml", {scan: ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))})
+    return root
+
+
+def six_camera_pose(loc: int, cam: int, norm: float = 1.0) -> tuple[str, tuple, tuple]:
+    """The release's trolley: cam0..cam4 horizontal, 72 deg apart in yaw (Rz(72 k) * Rx(-90)), cam5 looking
+    up (identity: its optical axis is the scan's z). The quaternion is written with the given norm."""
+    if cam == 5:
+        q = (1.0, 0.0, 0.0, 0.0)
+    else:
+        c, s = math.cos(math.radians(36.0 * cam)), math.sin(math.radians(36.0 * cam))
+        h = 0.5 ** 0.5
+        q = (h * c, -h * c, -h * s, h * s)   # Rz(72 k) * Rx(-90), worked out by hand
+    return f"{loc:05d}-cam{cam}", (loc * 1.1, 0.0, 1.85), tuple(norm * v for v in q)
+
+
+def release_with_norms(root: Path, scans: dict[str, int], norms: dict[tuple[str, int], float],
+                       georef_norms: dict[str, float] | None = None) -> Path:
+    """A multi-scan release of six-camera locations; ``norms[(scan, cam)]`` is the norm every quaternion of
+    that camera is written with (default 1), ``georef_norms[scan]`` that of the scan's dataset pose."""
+    for scan, n_loc in scans.items():
+        write_poses(root / "poses" / f"{scan}_poses.xml",
+                    [six_camera_pose(i, k, norms.get((scan, k), 1.0)) for i in range(n_loc) for k in range(6)])
+    g = georef_norms or {}
+    write_georef(root / "geo-reference.xml",
+                 {s: ((0.0, 0.0, 0.0), (g.get(s, 1.0), 0.0, 0.0, 0.0)) for s in scans})
     return root

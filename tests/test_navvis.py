@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import ONE_LOCATION_SCAN, TUM_LSI_SCAN
-from navvis_fakes import tiny_release, write_georef, write_poses
+from kit import assert_refused, snapshot
+from kit import convert as lsi_convert
+from navvis_fakes import release_with_norms, six_camera_pose, tiny_release, write_georef, write_poses
 from scipy.spatial.transform import Rotation
 
 from lsi_tools.cli import main
@@ -85,7 +87,8 @@ def test_images_linked_with_sizes(tmp_path):
     ("bad-id", "pose[1]/id: expected an id like '00000-cam0', found '0000x-cam1'"),
     ("nan", "pose[0] (id '00000-cam0')/translation/y: expected a finite number, found 'nan'"),
     ("missing-element", "pose[0]: expected <id>, <translation>"),
-    ("non-unit", "pose[0] (id '00000-cam0')/rotation: expected a unit quaternion, found norm 2"),
+    ("non-unit", "pose[0] (id '00000-cam0')/rotation: expected a unit rotation quaternion (|norm - 1| <= 1e-05), "
+                 "found norm 2"),
 ])
 def test_bad_input_exit_1_names_file_and_element(tmp_path, capsys, case, expect):
     src = tiny_release(tmp_path / "src", n_loc=1)
@@ -199,7 +202,8 @@ def _tree_values(data: bytes):
 def test_fast_and_tree_tiers_agree(tmp_path, variant):
     from lsi_tools.ingest.readers import navvis_xml
 
-    src = tiny_release(tmp_path / "src", n_loc=2)
+    # cam5 written with the real release's kind of norm (1 + 1.2e-6): both tiers renormalise it alike
+    src = release_with_norms(tmp_path / "src", {SCAN: 2}, {(SCAN, 5): 1 + 1.2e-6})
     path = src / "poses" / f"{SCAN}_poses.xml"
     data = path.read_bytes()
     data = {"as-written": data,
@@ -215,6 +219,7 @@ def test_fast_and_tree_tiers_agree(tmp_path, variant):
     assert got.ids == ids
     np.testing.assert_array_equal(got.t, vals[:, :3])
     np.testing.assert_array_equal(got.q, vals[:, 3:] / np.linalg.norm(vals[:, 3:], axis=1, keepdims=True))
+    assert got.renormalised == 2 and got.max_norm_error == pytest.approx(1.2e-6, rel=1e-6)
 
 
 def test_real_release_takes_fast_tier_bit_exact(navvis_root):
@@ -259,3 +264,59 @@ def test_report_overview_shows_rig_rigidity_and_geo_accuracy(tmp_path):
     # the fake rig is exactly rigid (cam1 = cam0 turned 180 deg about x, 0.1 m higher at every location)
     assert rig[0] == SCAN and rig[1] == 2 and rig[2] < 1e-12 and rig[3] < 1e-9
     assert any("constant offset of about 3 m" in t for t in overview["text"])
+
+
+# ----------------------------------------------------------------------------- quaternion norms as released
+SCAN_2014, SCAN_2015 = "2014-07-26_10.21.12", "2015-08-16_15.34.11"
+
+
+def test_norms_within_1e5_are_renormalised_counted_and_named_once(tmp_path):
+    # Like the real release: cam5 of one 2014 scan at 1 + 1.2e-6 (three locations: 3 poses), cam0 of the
+    # same scan at 1 + 5e-7 (rounding: renormalised, not counted), a clean 2015 scan whose geo-reference
+    # dataset pose has norm 1 + 3e-6. The whole release converts without --scan.
+    src = release_with_norms(tmp_path / "src", {SCAN_2014: 3, SCAN_2015: 2},
+                             {(SCAN_2014, 5): 1 + 1.2e-6, (SCAN_2014, 0): 1 + 5e-7}, {SCAN_2015: 1 + 3e-6})
+    assert lsi_convert("navvis-indoor", src, tmp_path / "out").code == 0
+    ds = read_dataset(tmp_path / "out")
+    seqs = ds.manifest["sequences"]
+    assert seqs[SCAN_2014]["quaternions"]["renormalised"] == 3
+    assert seqs[SCAN_2014]["quaternions"]["max_norm_error"] == pytest.approx(1.2e-6, rel=1e-6)
+    assert seqs[SCAN_2015]["quaternions"]["renormalised"] == 0
+    notes = [n for n in ds.manifest["notes"] if "renormalised" in n]
+    assert len(notes) == 1 and notes[0].startswith("warning:")
+    assert f"{SCAN_2014} (3 poses)" in notes[0] and f"{SCAN_2015} (its geo-reference dataset pose)" in notes[0]
+    # Poses: identity root_from_scan, so world_from_cam is the written quaternion divided by its norm,
+    # i.e. the unit quaternion of six_camera_pose (cam5: identity; cam0: Rz(0) Rx(-90) = (S, -S, 0, 0)).
+    q, t = pose_arrays(ds.frames)
+    ids = ds.frames.column("image_id").to_pylist()
+    np.testing.assert_allclose(q[ids.index(f"{SCAN_2014}/00002-cam5")], [1, 0, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(q[ids.index(f"{SCAN_2014}/00001-cam0")], [S, -S, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15)
+    np.testing.assert_allclose(t[ids.index(f"{SCAN_2014}/00002-cam5")], [2.2, 0, 1.85], atol=1e-15)
+    assert ds.frames.num_rows == 30 and ds.frames.column("is_ceiling").to_pylist().count(True) == 5
+
+
+@pytest.mark.parametrize("where", ["pose", "georef"])
+def test_norms_beyond_1e5_exit_1_naming_the_element(tmp_path, where):
+    poses = {(SCAN_2014, 5): 1 + 2e-5} if where == "pose" else {}
+    geo = {SCAN_2014: 1 - 2e-5} if where == "georef" else {}
+    src = release_with_norms(tmp_path / "src", {SCAN_2014: 2}, poses, geo)
+    before = snapshot(src)
+    res = lsi_convert("navvis-indoor", src, tmp_path / "out")
+    if where == "pose":
+        assert_refused(res, f"{SCAN_2014}_poses.xml:pose[5] (id '00000-cam5')/rotation",
+                       "|norm - 1| <= 1e-05", "norm 1.00002")
+    else:
+        assert_refused(res, f"geo-reference.xml:bundle/dataset[0] ({SCAN_2014})/pose/rotation",
+                       "|norm - 1| <= 1e-05", "norm 0.99998")
+    assert not (tmp_path / "out").exists() and snapshot(src) == before
+
+
+def test_six_camera_fake_is_what_its_docstring_says():
+    # cam1 = Rz(72) Rx(-90). Rx(-90) = [[1, 0, 0], [0, 0, 1], [0, -1, 0]] takes the optical axis z to
+    # (0, 1, 0); Rz(72) turns that to (-sin 72, cos 72, 0): horizontal.
+    from lsi_tools.core.geometry import quat_to_matrix
+
+    _, _, q = six_camera_pose(0, 1)
+    axis = quat_to_matrix(np.array(q))[0][:, 2]
+    np.testing.assert_allclose(axis, [-np.sin(np.radians(72)), np.cos(np.radians(72)), 0], atol=1e-15)

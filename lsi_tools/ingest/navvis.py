@@ -28,7 +28,14 @@ from lsi_tools.core.geo import Georef, crs_to_lonlat
 from lsi_tools.core.geometry import Sim3, compose, elevation_deg, upright_quarter_turns
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, image_sizes, sha256_bytes
-from lsi_tools.ingest.readers.navvis_xml import SCAN_RE, read_georeference, read_poses, read_split_list
+from lsi_tools.ingest.readers.navvis_xml import (
+    NORM_COUNT,
+    NORM_REFUSE,
+    SCAN_RE,
+    read_georeference,
+    read_poses,
+    read_split_list,
+)
 from lsi_tools.ingest.rig_recovery import recover_rig
 
 RIGID_TOL_M = 1e-3
@@ -100,7 +107,8 @@ class NavvisIndoor:
                         "constant offset of about 3 m: lat/lon are good to metres, not centimetres")
         splits = self._official_split(src, scans)
         self._state.update(georef=georef, files=files, rigs={}, sequences={}, notes=[],
-                           has_split=splits is not None)
+                           has_split=splits is not None, renormalised={},
+                           georef_renormalised=[s for s, _ in scans if s in geo.renormalised])
         for scan, path in scans:
             data = path.read_bytes()
             files[f"poses/{path.name}"] = sha256_bytes(data)
@@ -124,6 +132,8 @@ class NavvisIndoor:
     def _scan_chunk(self, src: Path, scan: str, path: Path, data: bytes, root_from_scan: tuple[np.ndarray, np.ndarray],
                     georef: Georef, splits: dict[str, Any] | None) -> FrameChunk:
         poses = read_poses(path, data)
+        if poses.renormalised:
+            self._state["renormalised"][scan] = poses.renormalised
         q, t = compose(root_from_scan[0], root_from_scan[1], poses.q, poses.t)
         n = len(poses.ids)
         cams = np.array(poses.cameras)
@@ -136,6 +146,9 @@ class NavvisIndoor:
         lat, lon, h = georef.wgs84(t)
         rig = recover_rig(np.array(poses.locations), cams, q, t, reference="cam0")
         self._record_rig(scan, rig, cams, ceiling, turns, root_from_scan)
+        self._state["sequences"][scan]["quaternions"] = {
+            "renormalised": poses.renormalised, "max_norm_error": poses.max_norm_error,
+            "rule": f"|norm - 1| <= {NORM_REFUSE:g} renormalised (counted above {NORM_COUNT:g}), beyond refused"}
         cols: dict[str, Any] = {
             "image_id": image_ids, "dataset": ["navvis-indoor"] * n, "scene": [self.scene] * n,
             "sequence": [scan] * n, "location_id": [f"{scan}/{loc}" for loc in poses.locations],
@@ -182,11 +195,23 @@ class NavvisIndoor:
                 f"{info['max_deviation_m'] * 1000:.3f} mm / {info['max_deviation_deg']:.4f} deg "
                 f"(tolerance {RIGID_TOL_M * 1000:g} mm / {RIGID_TOL_DEG:g} deg)")
 
+    def _renormalised_note(self) -> list[str]:
+        """One warning for the whole conversion naming every scan whose quaternions were renormalised."""
+        s = self._state
+        parts = [f"{scan} ({k} pose{'s' if k > 1 else ''})" for scan, k in s["renormalised"].items()]
+        parts += [f"{scan} (its geo-reference dataset pose)" for scan in s["georef_renormalised"]]
+        if not parts:
+            return []
+        return [f"warning: quaternions with |norm - 1| between {NORM_COUNT:g} and {NORM_REFUSE:g} renormalised "
+                f"(more than rounding of the printed digits; counted per scan under 'sequences'): "
+                + ", ".join(parts)]
+
     def manifest(self) -> dict[str, Any]:
         s = self._state
         return base_manifest(
             "navvis-indoor", "navvis-indoor", "NavVis Indoor Dataset release (poses XML)", self.src, s["files"],
-            licence=LICENCE, citation=CITATION, notes=s["notes"], georef=s["georef"].to_json(),
+            licence=LICENCE, citation=CITATION, notes=s["notes"] + self._renormalised_note(),
+            georef=s["georef"].to_json(),
             source_extra={"official_split": s["has_split"]},
             world_frame=("navvis-root", "root frame of geo-reference.xml (metric, z up); world_from_scan per scan "
                                         "is under 'sequences'"),

@@ -7,6 +7,11 @@ ASCII only, no characters XML forbids. Such a document is well-formed XML of tha
 by not building an element tree; its numbers are converted in one numpy call. Anything else (comments,
 entities, attributes, a typo) goes to the standard library's parser, which checks the element sequence at
 once and, when that fails, walks the poses to name the first offending element.
+
+Quaternions (poses and the geo-reference's dataset poses) are renormalised when their norm is within
+``NORM_REFUSE`` (1e-5) of 1 and refused beyond it; those further than ``NORM_COUNT`` (1e-6, more than the
+~25 printed digits explain) are counted: the real release has five cam5 poses of one 2014 scan at
+1 + 1.02e-6 ... 1.39e-6.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.ingest.kit import unit_quaternions
 
 POSE_TAGS = ["pose", "id", "translation", "x", "y", "z", "rotation", "w", "x", "y", "z"]
 POSE_PATHS = ["", "id", "translation", "translation/x", "translation/y", "translation/z", "rotation",
@@ -46,6 +52,8 @@ _HEAD_RE = re.compile(rb"(?:\xef\xbb\xbf)?(?:<\?xml[^<>&]*\?>)?\s*")
 _NOT_XML_CHAR_RE = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f]")
 _LT_PER_POSE = 22  # '<' characters in one <pose> block of the fixed shape
 SCAN_RE = re.compile(r"^\d{4}-\d{2}-\d{2}_\d{2}\.\d{2}\.\d{2}$")
+NORM_REFUSE = 1e-5  # |norm - 1| beyond this is not rounding but a wrong rotation
+NORM_COUNT = 1e-6   # |norm - 1| beyond this is renormalised and counted (reported)
 
 
 @dataclass(frozen=True)
@@ -56,6 +64,7 @@ class ScanPoses:
     q: np.ndarray           # (N, 4) scan_from_cam, w x y z, normalised
     t: np.ndarray           # (N, 3) camera centre in the scan frame
     max_norm_error: float   # largest |norm(q) - 1| before normalising
+    renormalised: int = 0   # how many had |norm(q) - 1| > NORM_COUNT (all <= NORM_REFUSE)
 
 
 @dataclass(frozen=True)
@@ -64,6 +73,7 @@ class GeoReference:
     angle_rad: float
     z: float
     scans: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (q root_from_scan, t)
+    renormalised: tuple[str, ...] = ()  # scans whose dataset quaternion was off by more than NORM_COUNT
 
 
 def _parse(path: Path, data: bytes) -> ET.Element:
@@ -147,7 +157,8 @@ def read_poses(path: Path, data: bytes | None = None) -> ScanPoses:
 
 
 def _finish_poses(path: Path, ids: list[str], values: np.ndarray, shown: Callable[[int, int], str]) -> ScanPoses:
-    """Checks shared by both tiers: finite values, id format, unique ids, unit quaternions."""
+    """Checks shared by both tiers: finite values, id format, unique ids, unit quaternions (within
+    NORM_REFUSE; renormalised and counted)."""
     n = len(ids)
     finite = np.isfinite(values)
     if not finite.all():
@@ -167,15 +178,9 @@ def _finish_poses(path: Path, ids: list[str], values: np.ndarray, shown: Callabl
             if s in seen:
                 raise SourceLayoutError(path, f"pose[{i}]/id", "a unique id", f"{s!r} again")
             seen.add(s)
-    q = values[:, 3:7]
-    norm = np.linalg.norm(q, axis=1)
-    bad = np.abs(norm - 1.0) > 1e-6
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise SourceLayoutError(path, f"pose[{i}] (id {ids[i]!r})/rotation", "a unit quaternion",
-                                f"norm {norm[i]:.9g}")
-    return ScanPoses(ids, locs, cams, q / norm[:, None], values[:, :3].copy(),
-                     float(np.abs(norm - 1.0).max()))
+    units = unit_quaternions(values[:, 3:7], lambda i: (path, f"pose[{i}] (id {ids[i]!r})/rotation"),
+                             refuse_above=NORM_REFUSE)
+    return ScanPoses(ids, locs, cams, units.q, values[:, :3].copy(), units.max_error, units.beyond(NORM_COUNT))
 
 
 def _child(path: Path, elem: ET.Element, tag: str, where: str) -> ET.Element:
@@ -185,7 +190,7 @@ def _child(path: Path, elem: ET.Element, tag: str, where: str) -> ET.Element:
     return found
 
 
-def _pose_of(path: Path, elem: ET.Element, where: str) -> tuple[np.ndarray, np.ndarray]:
+def _pose_of(path: Path, elem: ET.Element, where: str) -> tuple[np.ndarray, np.ndarray, float]:
     pose = _child(path, elem, "pose", where)
     tr = _child(path, pose, "translation", f"{where}/pose")
     ro = _child(path, pose, "rotation", f"{where}/pose")
@@ -193,10 +198,8 @@ def _pose_of(path: Path, elem: ET.Element, where: str) -> tuple[np.ndarray, np.n
                   for a in "xyz"])
     q = np.array([_float(path, f"{where}/pose/rotation/{a}", _child(path, ro, a, f"{where}/pose/rotation").text)
                   for a in "wxyz"])
-    norm = np.linalg.norm(q)
-    if abs(norm - 1.0) > 1e-6:
-        raise SourceLayoutError(path, f"{where}/pose/rotation", "a unit quaternion", f"norm {norm:.9g}")
-    return q / norm, t
+    units = unit_quaternions(q, lambda i: (path, f"{where}/pose/rotation"), refuse_above=NORM_REFUSE)
+    return units.q[0], t, units.max_error
 
 
 def read_georeference(path: Path) -> GeoReference:
@@ -211,6 +214,7 @@ def read_georeference(path: Path) -> GeoReference:
     z_el = geo.find("z")
     z = 0.0 if z_el is None else _float(path, "bundle/georeference/z", z_el.text)
     scans: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    renormalised: list[str] = []
     for i, ds in enumerate(root.findall("dataset")):
         where = f"bundle/dataset[{i}]"
         name = (_child(path, ds, "name", where).text or "").strip()
@@ -218,8 +222,11 @@ def read_georeference(path: Path) -> GeoReference:
             raise SourceLayoutError(path, f"{where}/name", "a scan id like '2015-08-16_15.34.11'", repr(name))
         if name in scans:
             raise SourceLayoutError(path, f"{where}/name", "each scan once", f"{name!r} again")
-        scans[name] = _pose_of(path, ds, f"{where} ({name})")
-    return GeoReference(proj, angle, z, scans)
+        q, t, err = _pose_of(path, ds, f"{where} ({name})")
+        scans[name] = (q, t)
+        if err > NORM_COUNT:
+            renormalised.append(name)
+    return GeoReference(proj, angle, z, scans, tuple(renormalised))
 
 
 def read_split_list(path: Path, scans: set[str]) -> dict[str, tuple[str, int]]:
