@@ -23,6 +23,7 @@ above ``--ceiling-elevation`` measured against the CRS up axis when geo-referenc
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -33,13 +34,14 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from lsi_tools.core.errors import LsiError, SourceLayoutError
+from lsi_tools.core.errors import LsiError, SourceLayoutError, UsageError
 from lsi_tools.core.geometry import compose, elevation_deg, quat_canonical, quat_multiply, upright_quarter_turns
 from lsi_tools.core.interpolate import AFTER_END, BEFORE_START, GAP_TOO_LONG, interpolate_trajectory
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, sha256_file
 from lsi_tools.ingest.readers.georef_file import GeorefFile, read_georef_file
 from lsi_tools.ingest.readers.image_list import ImageList, read_image_list
+from lsi_tools.ingest.readers.rig_kalibr import RIG_FRAME_RE
 from lsi_tools.ingest.readers.rigs import RIG_FORMATS, Rig, read_rig
 from lsi_tools.ingest.readers.trajectories import NS_PER_UNIT, TRAJECTORY_FORMATS, read_trajectory
 
@@ -47,6 +49,13 @@ CHUNK_ROWS = 250_000
 LEFT_OUT_LISTED = 10_000  # the manifest lists this many left-out images by name; all are counted
 REASONS = {BEFORE_START: "before_trajectory_start", AFTER_END: "after_trajectory_end",
            GAP_TOO_LONG: "in_gap_longer_than_max"}
+
+
+def _rig_frame_arg(text: str) -> str:
+    """--rig-frame: auto, imu or camN (a bad spelling is bad usage; a camera the rig lacks, the file's fault)."""
+    if RIG_FRAME_RE.fullmatch(text) is None:
+        raise argparse.ArgumentTypeError(f"must be auto, imu or camN (N a camera number), got {text!r}")
+    return text
 
 
 @dataclass(frozen=True)
@@ -65,8 +74,12 @@ class RigCapture:
                                  type=Path)
     trajectory_format: str = option("trajectory format", choices=("auto", *TRAJECTORY_FORMATS), default="auto")
     rig_format: str = option("rig file format", choices=("auto", *RIG_FORMATS), default="auto")
-    rig_frame: str = option("Kalibr rig frame: imu when every camera has T_cam_imu (auto), or cam0",
-                            choices=("auto", "cam0", "imu"), default="auto")
+    rig_frame: str = option("Kalibr rig frame: auto (imu when every camera has T_cam_imu, else cam0), imu, or "
+                            "camN for any camera N (the frame the trajectory's poses are of)", default="auto",
+                            type=_rig_frame_arg)
+    time_base: str = option("clock the trajectory is keyed by, for a Kalibr timeshift_cam_imu (t_imu = t_cam + "
+                            "shift): imu applies the shift, camera does not; auto: imu for rig frame imu, camera "
+                            "for a camera rig frame", choices=("auto", "camera", "imu"), default="auto")
     trajectory_time_unit: str = option("unit of kapture/LaMAR integer timestamps", choices=tuple(NS_PER_UNIT),
                                        default="us")
     device: str | None = option("device id to take from a kapture/LaMAR trajectory", default=None, type=str)
@@ -78,7 +91,13 @@ class RigCapture:
     _state: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def frames(self) -> Iterator[FrameChunk]:
+        if RIG_FRAME_RE.fullmatch(self.rig_frame) is None:
+            raise UsageError(f"--rig-frame must be auto, imu or camN (N a camera number), got {self.rig_frame!r}")
         rig = read_rig(self.rig, self.rig_format, self.rig_frame)
+        if rig.format != "kalibr" and (self.rig_frame != "auto" or self.time_base != "auto"):
+            raise UsageError(f"--rig-frame and --time-base apply to Kalibr camchains only; {self.rig} is a rig file "
+                             f"of format {rig.format} (its own rig frame and time offsets are used)")
+        rig, time_base = _time_base(rig, self.time_base)
         traj = read_trajectory(self.trajectory, self.trajectory_format, self.device, self.trajectory_time_unit)
         imgs = read_image_list(self.images)
         geo = read_georef_file(self.georef) if self.georef is not None else None
@@ -110,7 +129,7 @@ class RigCapture:
                   *(("images", f) for f in imgs.files), *([("georef", Path(self.georef))] if self.georef else [])]
         files = {f"{role}:{p}": sha256_file(p) for role, p in inputs}
         self._state.update(rig=rig, traj=traj, geo=geo, seq=seq, notes=notes, files=files, left=left,
-                           root=imgs.root)
+                           root=imgs.root, time_base=time_base)
         existing = sroot.find(imgs.rel_path[keep], lambda i: imgs.line_of(int(keep[i])))
         sources = sroot.sources(imgs.rel_path[keep], existing) if existing.any() else None
         q_wr, t_wr = res.q[keep], res.centre[keep]
@@ -188,11 +207,29 @@ class RigCapture:
                 "trajectory_poses": len(traj.times_ns), "trajectory_start_s": float(traj.times_ns[0] / 1e9),
                 "trajectory_end_s": float(traj.times_ns[-1] / 1e9), "max_gap_ms": self.max_gap_ms,
                 "time_offset_ms": self.time_offset_ms, "shot_tolerance_ms": self.shot_tolerance_ms,
-                "time_offset_rule": "t_trajectory = t_image + (camera time_offset_ms + time_offset_ms) / 1000"}},
+                "time_offset_rule": "t_trajectory = t_image + (camera time_offset_ms + time_offset_ms) / 1000",
+                "time_base": s["time_base"]}},
             "rigs": {rig.rig_id: rig.to_json()},
             "left_out": s["left"],
             "notes": notes,
         }
+
+
+def _time_base(rig: Rig, choice: str) -> tuple[Rig, str | None]:
+    """Apply the time base to a Kalibr rig: 'camera' drops timeshift_cam_imu (the trajectory is keyed by
+    camera time already, as 4Seasons poses are), 'imu' keeps it. Other rigs keep their own offsets (None)."""
+    if rig.format != "kalibr":
+        return rig, None
+    base = choice if choice != "auto" else ("imu" if rig.rig_frame == "imu" else "camera")
+    if base == "imu":
+        return rig, base
+    shifted = {c.id: c.time_offset_ms for c in rig.cameras if c.time_offset_ms != 0.0}
+    cams = tuple(dataclasses.replace(c, time_offset_ms=0.0) for c in rig.cameras)
+    notes = list(rig.notes)
+    if shifted:
+        notes.append("time base camera: timeshift_cam_imu not applied (" + ", ".join(
+            f"{k} {v:+.6g} ms" for k, v in shifted.items()) + "); the trajectory is taken as keyed by camera time")
+    return dataclasses.replace(rig, cameras=cams, notes=notes), base
 
 
 def _camera_index(imgs: ImageList, rig: Rig) -> np.ndarray:

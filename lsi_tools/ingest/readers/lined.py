@@ -1,12 +1,15 @@
 """YAML and JSON documents that remember where each value came from, so errors can name the line.
 
 ``load_lined`` returns plain dicts and lists carrying ``.line`` (and per key / item ``.lines``);
-``get_field`` and ``get_numbers`` fetch typed values or raise a ``SourceLayoutError`` at that line.
+``get_field`` and ``get_numbers`` fetch typed values or raise a ``SourceLayoutError`` at that line. Files are
+UTF-8, strictly (a byte that is not is refused at its line), and a number must be finite: YAML's ``.nan``
+and ``.inf`` are refused where a number is read, at its line.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -55,7 +58,12 @@ def load_lined(path: Path) -> Any:
     """YAML or JSON, with ``.line`` (and per key/item ``.lines``) on every mapping and list."""
     import yaml
 
-    text = Path(path).read_text(encoding="utf-8", errors="replace")
+    data = Path(path).read_bytes()
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SourceLayoutError(path, data.count(b"\n", 0, e.start) + 1, "UTF-8 text",
+                                f"the byte 0x{data[e.start]:02x}") from None
     if path.suffix.lower() == ".json":
         try:
             json.loads(text)
@@ -90,6 +98,8 @@ def get_field(path: Path, obj: Any, key: str, kind: type | tuple[type, ...], wha
     bool_ok = kind is bool or (isinstance(kind, tuple) and bool in kind)
     if not isinstance(v, kind) or (isinstance(v, bool) and not bool_ok):
         raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: {what}", repr(v)[:60])
+    if isinstance(v, float) and not math.isfinite(v):
+        raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: a finite number ({what})", repr(v))
     return v
 
 
@@ -98,4 +108,7 @@ def get_numbers(path: Path, obj: Any, key: str, n: int | None, what: str) -> np.
     if (n is not None and len(v) != n) or not all(isinstance(x, int | float) and not isinstance(x, bool)
                                                   for x in v):
         raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: {what}", repr(v)[:60])
-    return np.asarray(v, dtype=np.float64)
+    out = np.asarray(v, dtype=np.float64)
+    if not np.isfinite(out).all():
+        raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: finite numbers ({what})", repr(v)[:60])
+    return out

@@ -1,10 +1,18 @@
-"""Kalibr ``camchain.yaml`` / ``camchain-imucam.yaml`` rigs.
+"""Kalibr ``camchain.yaml`` / ``camchain-imucam.yaml`` rigs, in every form in use.
 
-``camN.T_cn_cnm1`` is camN_from_camN-1, ``camN.T_cam_imu`` is camN_from_imu, and ``timeshift_cam_imu`` means
-t_imu = t_cam + shift, i.e. time_offset_ms = 1000 * shift. The rig frame is the IMU when every camera has
-``T_cam_imu`` (a camchain-imucam file, paired with IMU/VIO trajectories), otherwise cam0. Models: pinhole +
-none/radtan/equidistant/fov -> PINHOLE/OPENCV/OPENCV_FISHEYE/FOV; omni, ds and eucm have no COLMAP model and
-keep null intrinsics (noted).
+Transforms (4x4 row-major): ``camN.T_cn_cnm1`` is camN_from_camN-1; a top-level ``T_camN_camM`` (4Seasons'
+camchain writes ``T_cam1_cam0`` there instead of ``cam1.T_cn_cnm1``) is camN_from_camM; ``camN.T_cam_imu`` is
+camN_from_imu. ``timeshift_cam_imu`` means t_imu = t_cam + shift, i.e. time_offset_ms = 1000 * shift (applied
+or not by the caller's time base: ``lsi convert rig --time-base``).
+
+Rig frame (``rig_frame``): ``imu`` (every camera needs ``T_cam_imu``), ``camN`` for any camera N, or ``auto``:
+the IMU when every camera has ``T_cam_imu`` (a camchain-imucam file, paired with IMU/VIO trajectories),
+otherwise cam0. A camera frame uses the camera chain when it reaches every camera, else ``T_cam_imu``. When
+both the chain and ``T_cam_imu`` are given they are compared, and a disagreement above 1 mm / 0.01 deg is a
+warning note (4Seasons: about 4 mm / 0.03 deg); so is a redundant chain transform that disagrees.
+
+Models: pinhole + none/radtan/equidistant/fov -> PINHOLE/OPENCV/OPENCV_FISHEYE/FOV; omni, ds and eucm have no
+COLMAP model and keep null intrinsics (noted). A NaN or infinity anywhere is refused at its line.
 """
 
 from __future__ import annotations
@@ -23,6 +31,10 @@ from lsi_tools.ingest.readers.rig_model import Rig, RigCamera, rigid_matrix
 CHAIN_TOL_M, CHAIN_TOL_DEG = 1e-3, 0.01
 KALIBR_DISTORTION = {"none": ("PINHOLE", 0), "radtan": ("OPENCV", 4), "equidistant": ("OPENCV_FISHEYE", 4),
                      "fov": ("FOV", 1)}
+RIG_FRAME_RE = re.compile(r"auto|imu|cam\d+")
+_PAIR_RE = re.compile(r"T_cam(\d+)_cam(\d+)")
+
+Pose = tuple[np.ndarray, np.ndarray]   # (q (4,), t (3,)) of one a_from_b transform
 
 
 def _kalibr_intrinsics(path: Path, name: str, cam: Any, notes: list[str]
@@ -43,50 +55,123 @@ def _kalibr_intrinsics(path: Path, name: str, cam: Any, notes: list[str]
     return colmap, width, height, tuple(float(x) for x in np.concatenate([intr, coeffs]))
 
 
+def _chain_edges(path: Path, doc: Any, names: list[str]) -> list[tuple[int, int, Pose, str]]:
+    """Every camera-to-camera transform the file gives: (a, b, a_from_b, where it came from)."""
+    edges = []
+    for k in range(1, len(names)):
+        cam = doc[names[k]]
+        if "T_cn_cnm1" in cam:
+            edges.append((k, k - 1, rigid_matrix(path, cam, "T_cn_cnm1"), f"{names[k]}.T_cn_cnm1"))
+    for key in doc:
+        m = _PAIR_RE.fullmatch(str(key))
+        if m is None:
+            continue
+        a, b = int(m.group(1)), int(m.group(2))
+        if a == b or a >= len(names) or b >= len(names):
+            raise SourceLayoutError(path, line_of(doc, key), f"T_camN_camM between two cameras of the file "
+                                    f"({', '.join(names)})", str(key))
+        edges.append((a, b, rigid_matrix(path, doc, str(key)), str(key)))
+    return edges
+
+
+def _rel(a_from_c: Pose, b_from_c: Pose) -> Pose:
+    """a_from_b = a_from_c * inv(b_from_c)."""
+    q_cb, t_cb = invert(b_from_c[0], b_from_c[1])
+    q, t = compose(a_from_c[0], a_from_c[1], q_cb, t_cb)
+    return q[0], t[0]
+
+
+def _disagreement(a: Pose, b: Pose) -> tuple[float, float]:
+    """(metres, degrees) between two a_from_b transforms: the distance between the origins of frame a they
+    put in frame b (camera centres), and the angle between their rotations."""
+    ca, cb = invert(a[0], a[1])[1][0], invert(b[0], b[1])[1][0]
+    return float(np.linalg.norm(ca - cb)), float(rotation_error_deg(a[0], b[0])[0])
+
+
+def _from_cam0(edges: list[tuple[int, int, Pose, str]], names: list[str], notes: list[str]) -> dict[int, Pose]:
+    """camk_from_cam0 for every camera the chain reaches from cam0; a transform that closes a loop is
+    checked against the others (a warning when it disagrees)."""
+    known: dict[int, Pose] = {0: (np.array([1.0, 0, 0, 0]), np.zeros(3))}
+    pending = list(edges)
+    while pending:
+        for e in pending:
+            a, b, a_from_b, _ = e
+            if a in known and b in known:
+                dm, dd = _disagreement(a_from_b, _rel(known[a], known[b]))
+                if dm > CHAIN_TOL_M or dd > CHAIN_TOL_DEG:
+                    notes.append(f"warning: {e[3]} disagrees with the rest of the camera chain by "
+                                 f"{dm * 1000:.3f} mm / {dd:.4f} deg; the first transform reaching {names[a]} used")
+            elif b in known:
+                q, t = compose(a_from_b[0], a_from_b[1], known[b][0], known[b][1])
+                known[a] = (q[0], t[0])
+            elif a in known:
+                q_ba, t_ba = invert(a_from_b[0], a_from_b[1])
+                q, t = compose(q_ba, t_ba, known[a][0], known[a][1])
+                known[b] = (q[0], t[0])
+            else:
+                continue
+            pending.remove(e)
+            break
+        else:
+            break  # the rest reach no known camera
+    return known
+
+
 def read_kalibr_rig(path: Path, doc: Any, rig_frame: str) -> Rig:
     names = sorted((k for k in doc if re.fullmatch(r"cam\d+", str(k))), key=lambda k: int(k[3:]))
     if names != [f"cam{i}" for i in range(len(names))]:
         raise SourceLayoutError(path, line_of(doc), "cameras cam0, cam1, ... without holes", ", ".join(names))
     cams = [doc[n] for n in names]
-    has_imu = all(isinstance(c, dict) and "T_cam_imu" in c for c in cams)
+    for name, cam in zip(names, cams, strict=True):
+        if not isinstance(cam, dict):
+            raise SourceLayoutError(path, line_of(doc, name), f"{name}: a mapping", type(cam).__name__)
+    has_imu = all("T_cam_imu" in c for c in cams)
     frame = ("imu" if has_imu else "cam0") if rig_frame == "auto" else rig_frame
+    if frame != "imu" and frame not in names:
+        raise SourceLayoutError(path, line_of(doc), f"camera {frame} (--rig-frame {frame})",
+                                f"cameras {', '.join(names)}")
     if frame == "imu" and not has_imu:
-        raise SourceLayoutError(path, line_of(doc), "T_cam_imu for every camera (rig frame imu)", "missing")
+        miss = next(n for n, c in zip(names, cams, strict=True) if "T_cam_imu" not in c)
+        raise SourceLayoutError(path, line_of(doc, miss), f"{miss}.T_cam_imu (rig frame imu)", "missing")
     notes: list[str] = []
-    # camN_from_cam0 along the chain: camN_from_cam0 = camN_from_camN-1 * camN-1_from_cam0
-    missing = [(n, c) for n, c in zip(names[1:], cams[1:], strict=True) if "T_cn_cnm1" not in c]
-    if missing and frame == "cam0":
-        raise SourceLayoutError(path, line_of(missing[0][1]), f"{missing[0][0]}.T_cn_cnm1 (camN_from_camN-1)",
-                                "missing")
-    q_c0, t_c0 = [np.array([1.0, 0, 0, 0])], [np.zeros(3)]
-    for cam in cams[1:] if not missing else []:
-        q, t = rigid_matrix(path, cam, "T_cn_cnm1")
-        qc, tc = compose(q, t, q_c0[-1], t_c0[-1])
-        q_c0.append(qc[0])
-        t_c0.append(tc[0])
+    chain = _from_cam0(_chain_edges(path, doc, names), names, notes)
+    imu = [rigid_matrix(path, c, "T_cam_imu") for c in cams] if has_imu else None   # camk_from_imu
+    complete = len(chain) == len(names)
+    if frame != "imu" and not complete and imu is None:
+        k = min(set(range(len(names))) - set(chain))
+        raise SourceLayoutError(path, line_of(doc, names[k]), f"{names[k]}.T_cn_cnm1 (camN_from_camN-1), a top-level "
+                                f"T_{names[k]}_camM or T_cam_imu for every camera", "none of them")
+    if frame == "imu":
+        rig_from = [invert(q, t) for q, t in imu]  # type: ignore[union-attr]
+        used = "T_cam_imu"
+    elif complete:
+        f = int(frame[3:])
+        rig_from = [_as_batch(_rel(chain[f], chain[k])) for k in range(len(names))]
+        used = "the camera chain"
+    else:
+        f = int(frame[3:])
+        rig_from = [_as_batch(_rel(imu[f], imu[k])) for k in range(len(names))]  # type: ignore[index]
+        used = "T_cam_imu"
+    if imu is not None and complete:
+        _check_chain(names, chain, imu, used, notes)
     out = []
     for k, (name, cam) in enumerate(zip(names, cams, strict=True)):
-        if frame == "imu":
-            q_cam_from_imu, t_cam_from_imu = rigid_matrix(path, cam, "T_cam_imu")
-            q_rc, t_rc = invert(q_cam_from_imu, t_cam_from_imu)
-        else:
-            q_rc, t_rc = invert(q_c0[k], t_c0[k])
         model, width, height, params = _kalibr_intrinsics(path, name, cam, notes)
         shift = float(get_field(path, cam, "timeshift_cam_imu", (int, float), "seconds", 0.0))
+        q_rc, t_rc = rig_from[k]
         out.append(RigCamera(name, q_rc[0], t_rc[0], model, width, height, params, 1000.0 * shift))
-    if frame == "imu" and len(q_c0) == len(names):
-        _check_chain(out, q_c0, t_c0, notes)
     return Rig(path.stem, tuple(out), path, "kalibr", frame, notes)
 
 
-def _check_chain(cams: list[RigCamera], q_c0: list[np.ndarray], t_c0: list[np.ndarray], notes: list[str]) -> None:
-    """With both T_cam_imu and the chain given, say when they disagree (the IMU calibration is used)."""
-    q_imu_c0, t_imu_c0 = cams[0].q_rig_from_cam, cams[0].t_rig_from_cam
-    for k in range(1, len(cams)):
-        q_c0_ck, t_c0_ck = invert(q_c0[k], t_c0[k])
-        q, t = compose(q_imu_c0, t_imu_c0, q_c0_ck, t_c0_ck)
-        dm = float(np.linalg.norm(t[0] - cams[k].t_rig_from_cam))
-        dd = float(rotation_error_deg(q, cams[k].q_rig_from_cam)[0])
+def _as_batch(p: Pose) -> tuple[np.ndarray, np.ndarray]:
+    return p[0][None], p[1][None]
+
+
+def _check_chain(names: list[str], chain: dict[int, Pose], imu: list[Pose], used: str, notes: list[str]) -> None:
+    """With both the camera chain and T_cam_imu given, say where they disagree (``used`` is the one taken)."""
+    for k in range(1, len(names)):
+        via_imu = _rel(imu[k], imu[0])          # camk_from_cam0 = camk_from_imu * inv(cam0_from_imu)
+        dm, dd = _disagreement(chain[k], via_imu)
         if dm > CHAIN_TOL_M or dd > CHAIN_TOL_DEG:
-            notes.append(f"warning: {cams[k].id}: T_cn_cnm1 chain and T_cam_imu disagree by {dm * 1000:.3f} mm / "
-                         f"{dd:.4f} deg; T_cam_imu used")
+            notes.append(f"warning: {names[k]}: the camera chain and T_cam_imu disagree by {dm * 1000:.3f} mm / "
+                         f"{dd:.4f} deg; {used} used")

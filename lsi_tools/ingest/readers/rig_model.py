@@ -70,6 +70,10 @@ def rigid_matrix(path: Path, obj: Any, key: str) -> tuple[np.ndarray, np.ndarray
     if m.shape != (4, 4) or not all(isinstance(x, int | float) for x in m.ravel()):
         raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: a 4x4 matrix of numbers", repr(rows)[:60])
     m = m.astype(np.float64)
+    if not np.isfinite(m).all():
+        r = int(np.flatnonzero(~np.isfinite(m).all(axis=1))[0])
+        raise SourceLayoutError(path, line_of(rows, r), f"{key!r}: a 4x4 matrix of finite numbers",
+                                f"row {r + 1} {rows[r]!r}"[:60])
     rot, dev = orthonormalize(m[:3, :3])
     if not dev[0] <= MATRIX_TOL or not np.allclose(m[3], [0, 0, 0, 1]):
         raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: a rotation (entries within {MATRIX_TOL:g} of "
