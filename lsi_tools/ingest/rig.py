@@ -145,7 +145,8 @@ class RigCapture:
         q_rc = np.stack([c.q_rig_from_cam for c in rig.cameras])
         t_rc = np.stack([c.t_rig_from_cam for c in rig.cameras])
         q_wc, t_wc = compose(q_wr, t_wr, q_rc[cidx], t_rc[cidx])  # world_from_cam = world_from_rig * rig_from_cam
-        q_up = q_wc if geo is None else quat_canonical(quat_multiply(geo.georef.crs_from_world.q, q_wc))
+        # level_from_cam: the CRS axes (projected) or east-north-up at the camera (geocentric) have z up
+        q_up = q_wc if geo is None else quat_canonical(quat_multiply(geo.georef.level_from_world_q(t_wc), q_wc))
         fixed = np.array([-1 if c.is_ceiling is None else int(c.is_ceiling) for c in rig.cameras])[cidx]
         ceiling = np.where(fixed >= 0, fixed == 1, elevation_deg(q_up) > self.ceiling_elevation_deg)
         turns = pa.array(upright_quarter_turns(q_up), pa.int8(), mask=ceiling)

@@ -1,19 +1,22 @@
-"""``--georef FILE``: how a SLAM world frame is placed in a projected CRS.
+"""``--georef FILE``: how a SLAM world frame is placed in a projected or geocentric CRS.
 
 Two forms (YAML or JSON; see converters/rig.md)::
 
-    crs: "+proj=utm +zone=32 +datum=WGS84"          # PROJ string or "EPSG:xxxx", must be projected (metres)
-    vertical_datum: "ellipsoid"                      # optional, recorded as given
+    crs: "+proj=utm +zone=32 +datum=WGS84"          # PROJ string or "EPSG:xxxx": projected (metres) or
+                                                     # geocentric (ECEF, EPSG:4978, metres); not geographic
+    vertical_datum: "ellipsoid"                      # optional, recorded as given (geocentric: ellipsoidal)
     crs_from_world: {scale: 1.0, q_wxyz: [w, x, y, z], t: [E, N, h]}   # p_crs = s R p_world + t
 
     crs: "EPSG:25832"
     fit_scale: true                                  # optional; false fits a rigid transform (metric SLAM)
     control_points:                                  # >= 3, not collinear
       - {world: [x, y, z], crs: [E, N, h]}
-      - {world: [x, y, z], lla: [lat, lon, alt]}     # converted to the CRS by pyproj, height passed through
+      - {world: [x, y, z], lla: [lat, lon, alt]}     # converted to the CRS by pyproj: projected, the height
+                                                     # is passed through; geocentric, it is ellipsoidal
 
-From control points the ``crs_from_world`` similarity is the Umeyama least-squares fit; every point's
-residual is kept so the report can show how well the SLAM frame matches the survey.
+Every number must be finite (NaN or infinity is refused at its line). From control points the
+``crs_from_world`` similarity is the Umeyama least-squares fit; every point's residual is kept so the
+report can show how well the SLAM frame matches the survey.
 """
 
 from __future__ import annotations
@@ -24,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from lsi_tools.core.errors import SourceLayoutError
-from lsi_tools.core.geo import Georef, lonlat_to_crs
+from lsi_tools.core.errors import LsiError, SourceLayoutError
+from lsi_tools.core.geo import Georef, crs_kind, lla_to_crs
 from lsi_tools.core.geometry import DegenerateInputError, Sim3, quat_normalize, umeyama
 from lsi_tools.ingest.readers.lined import get_field, get_numbers, line_of, load_lined
 from lsi_tools.ingest.readers.rig_model import QUAT_TOL
@@ -45,19 +48,31 @@ class GeorefFile:
         return out
 
 
-def _check_crs(path: Path, doc: Any) -> str:
-    from pyproj import CRS
-    from pyproj.exceptions import CRSError
-
+def _check_crs(path: Path, doc: Any) -> tuple[str, str]:
+    """The CRS string and its kind ('projected' or 'geocentric'); others are refused at the line."""
     crs = get_field(path, doc, "crs", str, "a PROJ string or 'EPSG:xxxx'")
     try:
-        c = CRS.from_user_input(crs)
-    except CRSError as e:
+        kind = crs_kind(crs)
+    except LsiError as e:
         raise SourceLayoutError(path, line_of(doc, "crs"), "a CRS pyproj understands", f"{crs!r} ({e})") from None
-    if not c.is_projected:
-        raise SourceLayoutError(path, line_of(doc, "crs"), "a projected CRS in metres (a Sim3 cannot map into "
-                                "degrees)", crs)
-    return crs
+    if kind == "geographic":
+        raise SourceLayoutError(path, line_of(doc, "crs"), "a projected CRS in metres (e.g. UTM, EPSG:32632) or a "
+                                "geocentric one (ECEF, EPSG:4978)", f"{crs!r}, a geographic CRS (degrees): a "
+                                "similarity cannot map metres into degrees")
+    if kind not in ("projected", "geocentric"):
+        raise SourceLayoutError(path, line_of(doc, "crs"), "a projected CRS in metres (e.g. UTM, EPSG:32632) or a "
+                                "geocentric one (ECEF, EPSG:4978)", f"{crs!r}, neither")
+    return crs, kind
+
+
+def _vertical_datum(path: Path, doc: Any, kind: str) -> str:
+    datum = get_field(path, doc, "vertical_datum", str, "a name", None)
+    if kind != "geocentric":
+        return "unknown" if datum is None else datum
+    if datum is not None and "ellipsoid" not in datum.lower():
+        raise SourceLayoutError(path, line_of(doc, "vertical_datum"), "an ellipsoidal vertical datum (a geocentric "
+                                "CRS gives ellipsoidal heights) or none", repr(datum))
+    return "ellipsoidal (WGS84, EPSG:4979; from the geocentric CRS)"
 
 
 def read_georef_file(path: Path) -> GeorefFile:
@@ -65,8 +80,8 @@ def read_georef_file(path: Path) -> GeorefFile:
     if not path.is_file():
         raise SourceLayoutError(path, None, "a geo-reference file", "no such file")
     doc = load_lined(path)
-    crs = _check_crs(path, doc)
-    datum = str(get_field(path, doc, "vertical_datum", str, "a name", "unknown"))
+    crs, kind = _check_crs(path, doc)
+    datum = _vertical_datum(path, doc, kind)
     if "crs_from_world" in doc:
         sim = get_field(path, doc, "crs_from_world", dict, "{scale, q_wxyz, t}")
         scale = float(get_field(path, sim, "scale", (int, float), "a positive number"))
@@ -110,6 +125,6 @@ def _control_points(path: Path, crs: str, pts: list[Any]) -> tuple[np.ndarray, n
         else:
             raise SourceLayoutError(path, line_of(p), "crs (E, N, h) or lla (lat, lon, alt)", "neither")
     if lla_rows:
-        e, n = lonlat_to_crs(crs, target[lla_rows, 0], target[lla_rows, 1])
-        target[lla_rows, 0], target[lla_rows, 1] = e, n
+        lon, lat, h = target[lla_rows].T
+        target[lla_rows] = lla_to_crs(crs, lat, lon, h)
     return world, target
