@@ -146,11 +146,15 @@ def _is_number(field: bytes) -> bool:
 
 
 def _first_lines(path: Path, data: bytes) -> tuple[list[tuple[int, str]], int, bytes, int]:
-    """('#' lines before the data, first data line number, its text, its byte offset)."""
+    """('#' lines before the data, first data line number, its text, its byte offset). Reads line by line
+    from the start only as far as the first data row (a trajectory can be tens of megabytes)."""
     comments: list[tuple[int, str]] = []
-    start = 0
-    for n, raw in enumerate(data.splitlines(keepends=True), 1):
-        s = raw.strip()
+    start, n = 0, 0
+    while start < len(data):
+        end = data.find(b"\n", start)
+        end = len(data) if end < 0 else end + 1
+        n += 1
+        s = data[start:end].strip()
         if s.startswith(b"#"):
             try:
                 comments.append((n, s.decode("utf-8")))
@@ -158,7 +162,7 @@ def _first_lines(path: Path, data: bytes) -> tuple[list[tuple[int, str]], int, b
                 raise SourceLayoutError(path, n, "UTF-8 text", repr(s[:60])) from None
         elif s:
             return comments, n, s, start
-        start += len(raw)
+        start = end
     raise SourceLayoutError(path, None, "trajectory rows", "none")
 
 
