@@ -235,3 +235,15 @@ def test_trajectory_byte_that_is_not_utf8_exits_1(tmp_path):
     paths = rig_inputs(tmp_path, "")
     paths["trajectory"].write_bytes(b"# timestamp tx ty tz qx qy qz qw\n1.0 0 0 0 0 0 0 1\n2.0 0 0 0 \xff 0 0 1\n")
     assert_refused(run_rig(tmp_path, paths), f"{paths['trajectory']}:3", "UTF-8", "0xff")
+
+
+def test_lamar_rows_with_covariance_and_4seasons_rows_with_blanks(tmp_path):
+    p = tmp_path / "trajectories.txt"
+    lines = text_of("lamar").splitlines()
+    p.write_text("\n".join([lines[0]] + [row + ", " + ", ".join(["0.0"] * 36) for row in lines[1:]]) + "\n")
+    tr = read_trajectory(p)
+    assert tr.format == "lamar" and tr.device_id == "rig"
+    check_poses(tr)
+    p = tmp_path / "GNSSPoses.txt"
+    p.write_text(text_of("4seasons").replace(",", ", "))
+    check_poses(read_trajectory(p))
