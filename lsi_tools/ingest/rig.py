@@ -3,12 +3,14 @@
 Inputs (formats in lsi_tools.ingest.readers.rigs / lsi_tools.ingest.readers.trajectories, card converters/rig.md)::
 
     --rig RIG            rig_from_cam per camera (+ intrinsics, time offsets, is_ceiling)
-    --trajectory TRAJ    world_from_rig over time (TUM, EuRoC, kapture, LaMAR; converted to world_from_rig)
+    --trajectory TRAJ    world_from_rig over time (TUM, EuRoC, 4Seasons, kapture, LaMAR; read by its header;
+                         converted to world_from_rig)
     --images LIST        'timestamp_s camera_id path' lines (paths relative to LIST's folder) or EuRoC cam*/
     --georef FILE        optional: CRS + crs_from_world, or control points (Umeyama fit)
 
 Per image: ``t_traj = t_image + (camera.time_offset_ms + --time-offset-ms) / 1000`` (image clock ->
-trajectory clock); world_from_rig(t_traj) is interpolated (slerp rotation, linear rig centre) between the
+trajectory clock; a Kalibr ``timeshift_cam_imu`` is the camera's offset only with ``--time-base imu``);
+world_from_rig(t_traj) is interpolated (slerp rotation, linear rig centre) between the
 bracketing trajectory samples, never extrapolated, and refused inside an interval longer than
 ``--max-gap-ms``; ``world_from_cam = world_from_rig * rig_from_cam``. Refused images are left out, counted
 and listed in the manifest (``left_out``). World frame: the trajectory's frame (metres as the SLAM gives
@@ -18,7 +20,8 @@ them); with ``--georef`` the CRS placement goes into the manifest and lat/lon/he
 different clock offsets still group) are within ``--shot-tolerance-ms`` of the previous one, chained in
 time order. ``timestamp_us`` is the image's own timestamp (image clock). Sizes and intrinsics come from
 the rig file (images are not opened). ``is_ceiling``: the rig file's value, else optical-axis elevation
-above ``--ceiling-elevation`` measured against the CRS up axis when geo-referenced, the world z axis if not.
+above ``--ceiling-elevation`` measured against the local up when geo-referenced (the CRS z axis of a projected
+CRS, the ellipsoid normal at the camera for a geocentric one), the world z axis if not.
 """
 
 from __future__ import annotations
