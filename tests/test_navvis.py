@@ -320,3 +320,14 @@ def test_six_camera_fake_is_what_its_docstring_says():
     _, _, q = six_camera_pose(0, 1)
     axis = quat_to_matrix(np.array(q))[0][:, 2]
     np.testing.assert_allclose(axis, [-np.sin(np.radians(72)), np.cos(np.radians(72)), 0], atol=1e-15)
+
+
+@pytest.mark.parametrize("proj, kind", [("+proj=longlat +ellps=WGS84", "geographic"),
+                                        ("+proj=geocent +ellps=WGS84", "geocentric")])
+def test_proj_string_that_is_not_projected_is_refused(tmp_path, proj, kind):
+    src = tiny_release(tmp_path / "src", n_loc=1)
+    geo = src / "geo-reference.xml"
+    geo.write_text(geo.read_text().replace("+proj=tmerc +ellps=WGS84 +lon_0=11.5 +lat_0=48.1", proj))
+    assert_refused(lsi_convert("navvis-indoor", src, tmp_path / "out"),
+                   "geo-reference.xml:bundle/georeference/proj: expected a projected PROJ string", f"a {kind} CRS")
+    assert not (tmp_path / "out").exists()

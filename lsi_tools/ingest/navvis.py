@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import LsiError, SourceLayoutError
-from lsi_tools.core.geo import Georef, crs_to_lonlat
+from lsi_tools.core.geo import Georef, crs_kind, crs_to_lonlat
 from lsi_tools.core.geometry import Sim3, compose, elevation_deg, upright_quarter_turns
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, image_sizes, sha256_bytes
@@ -98,9 +98,13 @@ class NavvisIndoor:
                               np.array([0.0, 0.0, geo.z]))
         try:
             crs_to_lonlat(geo.proj, np.zeros(1), np.zeros(1))  # refuse an unusable CRS before any work
+            kind = crs_kind(geo.proj)
         except LsiError:
             raise SourceLayoutError(geo_path, "bundle/georeference/proj", "a PROJ string pyproj accepts",
                                     repr(geo.proj)) from None
+        if kind != "projected":  # the chain makes (E, N) in metres: degrees or ECEF would be misread
+            raise SourceLayoutError(geo_path, "bundle/georeference/proj", "a projected PROJ string in metres (the "
+                                    "release's is +proj=tmerc)", f"{geo.proj!r}, a {kind} CRS")
         georef = Georef(geo.proj, crs_from_world, "unknown (height above the ground of the root frame)",
                         "[E, N, H] = Rz(angle) @ p_world + (0, 0, z), then inverse PROJ for lon/lat. Accuracy: on "
                         "the real release this chain agrees with independent lat/lon of the building up to a "
