@@ -149,3 +149,8 @@ def read_trajectory(path: Path, fmt: str = "auto", device: str | None = None, un
     else:  # LaMAR: the same columns already hold world_from_device
         q_world_from_device, centre = q_file, t_file
     return Trajectory(times, q_world_from_device, centre, path, layout.format, device)
+
+
+def detect_trajectory_format(path: Path, data: bytes, unit: str = "us") -> str:
+    """The one format ``data`` fits by its header or shape, or a refusal listing the candidates."""
+    return trajectory_layout(Path(path), data, "auto", unit).format
