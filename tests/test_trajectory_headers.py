@@ -247,3 +247,13 @@ def test_lamar_rows_with_covariance_and_4seasons_rows_with_blanks(tmp_path):
     p = tmp_path / "GNSSPoses.txt"
     p.write_text(text_of("4seasons").replace(",", ", "))
     check_poses(read_trajectory(p))
+
+
+def test_prose_comments_are_not_headers(tmp_path):
+    # Comment lines that name fewer than four pose columns are prose, whatever they repeat; the header is
+    # the one nearest the data.
+    p = tmp_path / "t.txt"
+    p.write_text("# moved along x, then x again, for t seconds\n# exported by some tool: v1.2\n" + text_of("tum"))
+    tr = read_trajectory(p)
+    assert tr.format == "tum"
+    check_poses(tr)

@@ -47,7 +47,6 @@ READS_AS = {"tum": "w last, seconds", "euroc": "w first, ns", "4seasons": "w las
 _TIME = re.compile(r"(?:t|ts|time|timestamp|stamp)(?:_(s|ms|us|ns))?")
 _UNIT_GLUE = re.compile(r"\s*([\[(])([^\])]*)([\])])")
 _UNIT = re.compile(r"\[\s*([^\]]*)\]|\(\s*([^)]*)\)")
-_AXIS = {"x": "x", "y": "y", "z": "z"}
 # spelling -> (role, formats it belongs to; None: any)
 _SPELLINGS: dict[str, tuple[str, frozenset[str] | None]] = {}
 for _a in "xyz":
@@ -105,7 +104,7 @@ def _parse_header(path: Path, line: int, text: str, strict: bool) -> _Header | N
         body = body.rsplit(":", 1)[1]
     body = _UNIT_GLUE.sub(lambda m: m.group(1) + "".join(m.group(2).split()) + m.group(3), body)  # "t [s]" -> "t[s]"
     fields = [f for f in (body.split(",") if "," in body else body.split()) if f.strip()]
-    roles: dict[str, int] = {}
+    found: list[tuple[str, int]] = []
     families: set[str] = set(FORMATS)
     unit: str | None = None
     open_tail = bool(fields) and fields[-1].strip().startswith("*")
@@ -115,18 +114,20 @@ def _parse_header(path: Path, line: int, text: str, strict: bool) -> _Header | N
         role, fam = ("t", None) if m else _SPELLINGS.get(name, (None, None))
         if role is None:
             continue
-        if role in roles:
-            raise SourceLayoutError(path, line, "a header naming each column once", f"{role!r} twice: {text[:80]!r}")
-        roles[role] = i
+        found.append((role, i))
         if fam is not None:
             families &= fam
         if role == "t":
             unit = (m.group(1) if m and m.group(1) else None) or bracket
+    if len({r for r, _ in found if r in POSE_ROLES}) < 4 and not strict:
+        return None  # prose, not a header
+    roles: dict[str, int] = {}
+    for role, i in found:
+        if role in roles:
+            raise SourceLayoutError(path, line, "a header naming each column once", f"{role!r} twice: {text[:80]!r}")
+        roles[role] = i
     if open_tail and fields[-1].strip().lower().startswith("*cov"):
         families &= {"lamar"}  # LaMAR writes '*covar' last; kapture's header has no such column
-    named = [r for r in POSE_ROLES if r in roles]
-    if len(named) < 4 and not strict:
-        return None
     missing = [r for r in POSE_ROLES if r not in roles]
     if missing:
         raise SourceLayoutError(path, line, "a header naming the time, position (x y z) and quaternion "
