@@ -19,7 +19,8 @@ const code = [...page.matchAll(/<script>([\s\S]*?)<\/script>/g)].map(m => m[1]).
 const calls = {fill: 0, inside: 0, colours: new Set(), listeners: []};
 function el(tag) {
   const e = {tag, children: [], className: '', innerHTML: '', appendChild(c) { this.children.push(c); },
-             addEventListener(n, f) { calls.listeners.push(n); }};
+             addEventListener(n, f) { calls.listeners.push(n); },
+             setAttribute(k, v) { this[k] = v; calls.attrs = (calls.attrs || 0) + 1; }};
   if (tag === 'canvas') {
     e.getContext = () => { const g = {
       fillRect(x, y, w, h) { if (w === 3) { calls.fill++; calls.colours.add(g.fillStyle);

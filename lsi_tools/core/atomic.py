@@ -75,30 +75,34 @@ def target_lock(path: Path) -> Iterator[None]:
     The lock file is removed when the write ends (while still held); a writer that locked a file that was
     removed meanwhile notices (the path no longer names its inode) and locks the new one instead."""
     lock = path.parent / f".{path.name}.lock"
-    while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
-            os.close(fd)
-            raise LsiError(f"{path}: another lsi process (pid {holder}) is writing it; nothing done "
-                           "(run again when it has finished)") from None
-        try:
-            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:
-            break
-        os.close(fd)  # locked a file another writer removed: take the one that is there now
+    fd, locked = -1, False
     try:
+        while True:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+                raise LsiError(f"{path}: another lsi process (pid {holder}) is writing it; nothing done "
+                               "(run again when it has finished)") from None
+            locked = True
+            try:
+                same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # locked a file another writer removed: take the one that is there now
+            fd, locked = -1, False
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
         yield
     finally:
-        with contextlib.suppress(OSError):
-            os.unlink(lock)
-        os.close(fd)  # releases the lock
+        if locked:  # only the holder removes the lock file (never another writer's)
+            with contextlib.suppress(OSError):
+                os.unlink(lock)
+        if fd >= 0:
+            os.close(fd)  # releases the lock
 
 
 def _libc_renameat2():  # type: ignore[no-untyped-def]

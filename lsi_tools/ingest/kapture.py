@@ -37,6 +37,7 @@ import pyarrow.compute as pc
 from lsi_tools.core.errors import LsiError, SourceLayoutError
 from lsi_tools.core.geometry import compose, invert, rotation_error_deg
 from lsi_tools.core.interpolate import AFTER_END, BEFORE_START, GAP_TOO_LONG, interpolate_trajectory
+from lsi_tools.core.values import positive_float
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, sha256_file
 from lsi_tools.ingest.readers import kapture as kr
@@ -80,7 +81,7 @@ class Kapture:
     interpolate: bool = option("place images whose timestamp has no pose on their device's trajectory "
                                "(slerp + linear centre; never extrapolated)", default=False)
     max_gap_ms: float = option("with --interpolate: leave out images inside a trajectory interval longer than this",
-                               default=200.0)
+                               default=200.0, type=positive_float)
     time_unit: str = option("unit of the kapture's integer timestamps", choices=tuple(NS_PER_UNIT), default="us")
     scene: str = option("scene name written to every frame", default="kapture")
     _state: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)

@@ -138,7 +138,8 @@ def find_images(root: str | Path | SourceRoot, names: Sequence[str] | np.ndarray
 
 
 def single_camera_columns(fmt: str, scene: str, images: Images, q_world_from_cam: np.ndarray, centres: np.ndarray,
-                          camera: Sequence[str] | None = None, sequence: Sequence[str] | None = None
+                          camera: Sequence[str] | np.ndarray | None = None,
+                          sequence: Sequence[str] | np.ndarray | None = None
                           ) -> dict[str, Any]:
     """Frame columns for a format with one camera per image: image_id '<scene>/<name without suffix>' (also the
     location_id), sequence = the image's folder unless given, camera 'cam0' unless given, never ceiling,

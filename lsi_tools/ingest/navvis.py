@@ -26,6 +26,7 @@ import numpy as np
 from lsi_tools.core.errors import LsiError, SourceLayoutError
 from lsi_tools.core.geo import Georef, crs_kind, crs_to_lonlat
 from lsi_tools.core.geometry import Sim3, compose, elevation_deg, upright_quarter_turns
+from lsi_tools.core.values import float_in
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, image_sizes, sha256_bytes
 from lsi_tools.ingest.readers.navvis_xml import (
@@ -56,7 +57,7 @@ class NavvisIndoor:
     scans: tuple[str, ...] = option("convert only this scan (repeatable; default: every poses file)",
                                     flag="--scan", repeat=True)
     ceiling_elevation_deg: float = option("optical-axis elevation above which a camera counts as ceiling",
-                                          flag="--ceiling-elevation", default=45.0)
+                                          flag="--ceiling-elevation", default=45.0, type=float_in(-90.0, 90.0))
     ceiling_cameras: tuple[str, ...] = option(
         "camera id that is a ceiling camera whatever its elevation (repeatable; replaces the elevation test)",
         flag="--ceiling-camera", repeat=True)

@@ -40,6 +40,7 @@ import pyarrow.compute as pc
 from lsi_tools.core.errors import LsiError, SourceLayoutError, UsageError
 from lsi_tools.core.geometry import compose, elevation_deg, quat_canonical, quat_multiply, upright_quarter_turns
 from lsi_tools.core.interpolate import AFTER_END, BEFORE_START, GAP_TOO_LONG, interpolate_trajectory
+from lsi_tools.core.values import float_in, non_negative_float, positive_float
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, sha256_file
 from lsi_tools.ingest.readers.georef_file import GeorefFile, read_georef_file
@@ -70,7 +71,8 @@ class RigCapture:
     rig: Path = option("rig calibration: lsi rig .yaml/.json, Kalibr camchain.yaml or COLMAP rig_config.json")
     trajectory: Path = option("rig trajectory: TUM, EuRoC ground-truth CSV, kapture or LaMAR trajectories.txt")
     images: Path = option("image list 'timestamp_s camera_id path', an EuRoC cam*/data.csv or their folder")
-    max_gap_ms: float = option("refuse images inside a trajectory interval longer than this", default=200.0)
+    max_gap_ms: float = option("refuse images inside a trajectory interval longer than this", default=200.0,
+                                type=positive_float)
     time_offset_ms: float = option("global offset added to every camera's own (image clock -> trajectory clock)",
                                    default=0.0)
     georef: Path | None = option("geo-reference file: CRS + crs_from_world, or control points", default=None,
@@ -86,11 +88,12 @@ class RigCapture:
     trajectory_time_unit: str = option("unit of kapture/LaMAR integer timestamps", choices=tuple(NS_PER_UNIT),
                                        default="us")
     device: str | None = option("device id to take from a kapture/LaMAR trajectory", default=None, type=str)
-    shot_tolerance_ms: float = option("images this close in trajectory time form one rig shot", default=1.0)
+    shot_tolerance_ms: float = option("images this close in trajectory time form one rig shot", default=1.0,
+                                       type=non_negative_float)
     sequence: str | None = option("sequence name; None means the rig id", default=None, type=str)
     scene: str = option("scene name written to every frame", default="rig")
     ceiling_elevation_deg: float = option("optical-axis elevation above which a camera counts as ceiling",
-                                          flag="--ceiling-elevation", default=45.0)
+                                          flag="--ceiling-elevation", default=45.0, type=float_in(-90.0, 90.0))
     _state: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def frames(self) -> Iterator[FrameChunk]:
