@@ -7,7 +7,7 @@
 - **Rigs**: one per multi-camera sequence, its frame the frame of its reference camera (the camera seen at
   the most locations; COLMAP wants the reference sensor at identity). ``cam_from_rig`` comes from the
   manifest's ``rigs`` section when it covers every camera of the sequence, else it is recovered from the poses
-  as ``lsi_tools.ingest.rig_recovery`` does it (the mean over locations of ``inv(world_from_ref) @
+  as ``lsi_tools.core.rig_recovery`` does it (the mean over locations of ``inv(world_from_ref) @
   world_from_cam``; export may not import ingest, so it is a few lines here). A single-camera sequence gets
   one trivial rig per camera.
 - **Frames**: the images of one rig at one capture location, with ``world_from_rig`` the mean over them of
@@ -30,8 +30,9 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import LsiError
-from lsi_tools.core.geometry import compose, invert, position_error, quat_canonical, quat_normalize, rotation_error_deg
+from lsi_tools.core.geometry import compose, invert, position_error, rotation_error_deg
 from lsi_tools.core.io import Dataset
+from lsi_tools.core.rig_recovery import mean_poses, recover_rig
 from lsi_tools.core.schema import column_array, pose_arrays
 
 IDENTITY_Q = np.array([1.0, 0.0, 0.0, 0.0])
@@ -83,31 +84,15 @@ class RigModel:
                 "synthetic_times": int(self.frame_time_synthetic.sum())}
 
 
-def _mean_poses(group: np.ndarray, n: int, q: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per group: the sign-aligned, normalised mean quaternion and the mean centre."""
-    first = np.full(n, -1)
-    first[group[::-1]] = np.arange(len(group))[::-1]
-    sign = np.where(np.sum(q * q[first[group]], axis=1) < 0, -1.0, 1.0)
-    qm, tm = np.zeros((n, 4)), np.zeros((n, 3))
-    np.add.at(qm, group, q * sign[:, None])
-    np.add.at(tm, group, t)
-    return quat_canonical(quat_normalize(qm)), tm / np.bincount(group, minlength=n)[:, None]
-
-
 def _recover(seq: str, ref: str, cams: np.ndarray, loc: np.ndarray, q: np.ndarray, t: np.ndarray
              ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """{camera_id: ref_from_cam}: the mean over the locations that have the reference camera."""
-    ref_row = {lc: k for k, (lc, c) in enumerate(zip(loc, cams, strict=True)) if c == ref}
-    rows = np.array([k for k, lc in enumerate(loc) if lc in ref_row], dtype=np.int64)
-    refs = np.array([ref_row[lc] for lc in loc[rows]], dtype=np.int64)
-    q_rc, t_rc = compose(*invert(q[refs], t[refs]), q[rows], t[rows])
-    names, group = np.unique(cams[rows], return_inverse=True)
-    missing = sorted(set(map(str, cams)) - set(map(str, names)))
+    rig = recover_rig(loc, cams, q, t, reference=ref)
+    missing = sorted(set(map(str, cams)) - set(rig.cameras))
     if missing:
         raise LsiError(f"cannot export the rig of sequence {seq!r}: camera {missing[0]!r} is never seen at "
                        f"a location with the reference camera {ref!r}, so its place on the rig is unknown")
-    qm, tm = _mean_poses(group.ravel(), len(names), q_rc, t_rc)
-    return {str(c): (qm[i], tm[i]) for i, c in enumerate(names)}
+    return {c: (rig.q[i], rig.t[i]) for i, c in enumerate(rig.cameras)}
 
 
 def _calibration(ds: Dataset, seq: str, cams: np.ndarray, loc: np.ndarray, q: np.ndarray, t: np.ndarray
@@ -174,7 +159,7 @@ def _frames(q: np.ndarray, t: np.ndarray, loc: np.ndarray, stamps: np.ndarray, r
     _, group = np.unique(np.stack([rig_row.astype(str), loc.astype(str)]), axis=1, return_inverse=True)
     group = group.ravel()
     n = int(group.max()) + 1 if len(group) else 0
-    qm, tm = _mean_poses(group, n, q_wr, t_wr)
+    qm, tm, _ = mean_poses(group, n, q_wr, t_wr)
     q_back, t_back = compose(qm[group], tm[group], *invert(q_cr, t_cr))
     miss_m, miss_deg = position_error(t_back, t), rotation_error_deg(q_back, q)
     bad = np.zeros(n, bool)

@@ -26,6 +26,7 @@ import numpy as np
 from lsi_tools.core.errors import LsiError, SourceLayoutError
 from lsi_tools.core.geo import Georef, crs_kind, crs_to_lonlat
 from lsi_tools.core.geometry import Sim3, compose, elevation_deg, upright_quarter_turns
+from lsi_tools.core.rig_recovery import recover_rig
 from lsi_tools.core.values import float_in
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, image_sizes, sha256_bytes
@@ -37,7 +38,6 @@ from lsi_tools.ingest.readers.navvis_xml import (
     read_poses,
     read_split_list,
 )
-from lsi_tools.ingest.rig_recovery import recover_rig
 
 RIGID_TOL_M = 1e-3
 RIGID_TOL_DEG = 0.01

@@ -39,6 +39,24 @@ class RecoveredRig:
         }
 
 
+def mean_poses(group: np.ndarray, n: int, q: np.ndarray, t: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per group 0..n-1: the mean rotation (each quaternion sign-aligned to its group's first one, since q and
+    -q are one rotation; then normalised, w >= 0), the mean centre, and the group's size. Empty groups: zeros."""
+    counts = np.bincount(group, minlength=n)
+    first = np.full(n, -1)
+    first[group[::-1]] = np.arange(len(group))[::-1]
+    sign = np.sign(np.sum(q * q[first[group]], axis=1))
+    sign[sign == 0] = 1.0
+    q_mean, t_mean = np.zeros((n, 4)), np.zeros((n, 3))
+    np.add.at(q_mean, group, q * sign[:, None])
+    np.add.at(t_mean, group, t)
+    present = counts > 0
+    q_mean[present] = quat_canonical(quat_normalize(q_mean[present]))
+    t_mean[present] /= counts[present, None]
+    return q_mean, t_mean, counts
+
+
 def recover_rig(location: np.ndarray, camera: np.ndarray, q_world_from_cam: np.ndarray,
                 t_world_from_cam: np.ndarray, reference: str = "cam0") -> RecoveredRig:
     """Rig calibration from the poses of one rigid rig seen at many locations."""
@@ -56,18 +74,8 @@ def recover_rig(location: np.ndarray, camera: np.ndarray, q_world_from_cam: np.n
     q_rc, t_rc = compose(q_rw, t_rw, q_world_from_cam[rows], t_world_from_cam[rows])
     ci = cam_idx[rows]
     c = len(cams)
-    q_mean, t_mean = np.zeros((c, 4)), np.zeros((c, 3))
-    counts = np.bincount(ci, minlength=c)
-    # Sign-align each quaternion to its camera's first one before averaging (q and -q are one rotation).
-    first = np.full(c, -1)
-    first[ci[::-1]] = np.arange(len(ci))[::-1]
-    sign = np.sign(np.sum(q_rc * q_rc[first[ci]], axis=1))
-    sign[sign == 0] = 1.0
-    np.add.at(q_mean, ci, q_rc * sign[:, None])
-    np.add.at(t_mean, ci, t_rc)
+    q_mean, t_mean, counts = mean_poses(ci, c, q_rc, t_rc)
     present = counts > 0
-    q_mean[present] = quat_canonical(quat_normalize(q_mean[present]))
-    t_mean[present] /= counts[present, None]
     dev_m, dev_deg = np.zeros(c), np.zeros(c)
     np.maximum.at(dev_m, ci, np.linalg.norm(t_rc - t_mean[ci], axis=1))
     np.maximum.at(dev_deg, ci, rotation_error_deg(q_rc, q_mean[ci]))
