@@ -141,15 +141,35 @@ def read_dataset(root: str | Path) -> Dataset:
     for p in (mpath, fpath):
         if not p.is_file():
             raise SourceLayoutError(p, None, "a dataset folder written by 'lsi convert'", "no such file")
-    try:
-        manifest = json.loads(mpath.read_text())
-    except json.JSONDecodeError as e:
-        raise SourceLayoutError(mpath, e.lineno, "valid JSON", e.msg) from None
-    try:
-        frames = pq.read_table(fpath)
-    except (pa.ArrowInvalid, OSError) as e:
-        raise SourceLayoutError(fpath, None, "a Parquet file", str(e)) from None
+    manifest = _read_json_object(mpath, "the manifest (a JSON object)")
+    frames = _read_parquet(fpath)
     return Dataset(root, manifest, frames)
+
+
+def _read_json_object(path: Path, what: str) -> dict[str, Any]:
+    """A UTF-8 JSON file holding one object, or a SourceLayoutError naming the line or byte."""
+    data = path.read_bytes()
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SourceLayoutError(path, data[: e.start].count(b"\n") + 1, "UTF-8 text",
+                                f"byte 0x{data[e.start]:02x} at offset {e.start}") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise SourceLayoutError(path, e.lineno, "valid JSON", e.msg) from None
+    except (ValueError, RecursionError) as e:  # a 5000-digit integer, nesting deeper than Python's stack
+        raise SourceLayoutError(path, None, "valid JSON of a reasonable size", str(e)[:80]) from None
+    if not isinstance(doc, dict):
+        raise SourceLayoutError(path, None, what, f"a JSON {type(doc).__name__}")
+    return doc
+
+
+def _read_parquet(path: Path) -> pa.Table:
+    try:
+        return pq.read_table(path)
+    except (pa.ArrowException, OSError, ValueError, TypeError, KeyError, IndexError) as e:
+        raise SourceLayoutError(path, None, "a Parquet file", " ".join(str(e).split())[:120]) from None
 
 
 # --------------------------------------------------------------------------- splits
@@ -182,7 +202,21 @@ def read_split(root: str | Path, name: str) -> tuple[pa.Table, dict[str, Any]]:
     path = split_path(root, name)
     if not path.is_file():
         raise LsiError(f"{path}: no split named {name!r} (make one with 'lsi split')")
-    table = pq.read_table(path)
-    meta = table.schema.metadata or {}
-    info = json.loads(meta.get(b"lsi_split", b"{}"))
-    return table.replace_schema_metadata(None), info
+    table = _read_parquet(path)
+    fields = [(f.name, f.type) for f in table.schema]
+    if [n for n, _ in fields] != ["image_id", "split"] or any(t not in (pa.string(), pa.large_string())
+                                                                for _, t in fields):
+        found = ", ".join(f"{n}: {t}" for n, t in fields) or "no columns"
+        raise SourceLayoutError(path, None, "a split table of two string columns image_id, split", found)
+    for col in ("image_id", "split"):
+        if table.column(col).null_count:
+            raise SourceLayoutError(path, col, "no missing values", f"{table.column(col).null_count} null(s)")
+    raw = (table.schema.metadata or {}).get(b"lsi_split", b"{}")
+    try:
+        info = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:
+        raise SourceLayoutError(path, "metadata lsi_split", "the split's parameters as JSON",
+                                " ".join(str(e).split())[:80]) from None
+    if not isinstance(info, dict):
+        raise SourceLayoutError(path, "metadata lsi_split", "a JSON object", f"a JSON {type(info).__name__}")
+    return table.replace_schema_metadata(None).cast(split_schema()), info

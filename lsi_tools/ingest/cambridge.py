@@ -23,6 +23,7 @@ The NVM names images ``.jpg``; the dataset ships ``.png``: names are matched wit
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.errors import LsiError, SourceLayoutError
 from lsi_tools.core.geometry import quat_canonical, quat_conjugate
 from lsi_tools.ingest.base import FrameChunk, option, scene_dirs
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, image_sizes, sha256_file, unit_quaternions
@@ -43,6 +44,8 @@ NVM = "reconstruction.nvm"
 DEFAULT_SIZE = (1920, 1080)  # FORMATS.md: every released image is 1920x1080
 MAX_CENTRE = 1e4
 NORM_TOL = 0.01
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+_COUNT = re.compile(r"[0-9]+")
 
 LICENCE = "Cambridge Landmarks: Creative Commons Attribution-NonCommercial-ShareAlike 4.0 (CC BY-NC-SA 4.0)"
 CITATION = ("A. Kendall, M. Grimes, R. Cipolla: PoseNet: A Convolutional Network for Real-Time 6-DOF Camera "
@@ -76,6 +79,8 @@ def read_pose_list(path: Path, scene: SourceRoot) -> PoseList:
             continue
         if len(toks) != 8:
             raise SourceLayoutError(path, n, "8 fields 'IMAGE X Y Z W P Q R'", f"{len(toks)} fields")
+        if _CONTROL.search(toks[0]):
+            raise SourceLayoutError(path, n, "an image name without control characters", repr(toks[0]))
         names.append(toks[0])
         nums.append([parse_number(v, path, n, f) for v, f in zip(toks[1:], "XYZWPQR", strict=True)])
         linenos.append(n)
@@ -94,7 +99,7 @@ def read_nvm_cameras(path: Path) -> dict[str, tuple[float, float]]:
     k = 1
     while k < len(lines) and not lines[k].strip():
         k += 1
-    if k >= len(lines) or not lines[k].strip().isdigit():
+    if k >= len(lines) or not _COUNT.fullmatch(lines[k].strip()):
         raise SourceLayoutError(path, k + 1, "the camera count", repr(lines[k].strip()) if k < len(lines) else "EOF")
     count = int(lines[k])
     out: dict[str, tuple[float, float]] = {}
@@ -103,8 +108,13 @@ def read_nvm_cameras(path: Path) -> dict[str, tuple[float, float]]:
         if len(toks) != 11:
             raise SourceLayoutError(path, n, "11 fields 'FILE f qw qx qy qz cx cy cz r 0'", f"{len(toks)} fields")
         f = parse_number(toks[1], path, n, "the focal length")
+        if not f > 0:
+            raise SourceLayoutError(path, n, "a focal length above 0 pixels", repr(toks[1]))
         r = parse_number(toks[9], path, n, "the radial distortion")
-        out[toks[0].rsplit(".", 1)[0]] = (f, r)
+        stem = toks[0].rsplit(".", 1)[0]
+        if stem in out:
+            raise SourceLayoutError(path, n, "each image once", f"{toks[0]!r} again")
+        out[stem] = (f, r)
     return out
 
 
@@ -168,7 +178,9 @@ class Cambridge:
         splits: list[str] = []
         where: list[tuple[Path, int]] = []
         centres, quats = [], []
+        listed = 0
         for split, pl in self._read_lists(scene, sroot):
+            listed += len(pl.names)
             bad, q_unit = self._faulty(pl)
             keep = ~bad if self.drop_faulty else np.ones(len(pl.names), bool)
             rows = np.flatnonzero(keep).tolist()
@@ -177,6 +189,12 @@ class Cambridge:
             splits += [split] * len(rows)
             centres.append(pl.centres[keep])
             quats.append(q_unit[keep])
+        if not names:
+            if listed:  # --drop-faulty dropped them all: a scene of 0 frames is no conversion
+                raise LsiError(f"{sdir}: every pose of {scene} is faulty ({listed} line(s)); nothing written "
+                               "(convert without --drop-faulty to keep them, normalised)")
+            raise SourceLayoutError(sdir / SPLIT_FILES["train"], None, "at least one pose line in the scene's "
+                                    "dataset_train.txt or dataset_test.txt", "none")
         t = np.concatenate(centres).reshape(-1, 3)
         q = quat_canonical(quat_conjugate(np.concatenate(quats).reshape(-1, 4)))
         rel = np.array(names, dtype=object)

@@ -26,6 +26,8 @@ KinectFusion setup and describes the depth images, not the colour ones.
 
 from __future__ import annotations
 
+import argparse
+import math
 import os
 import re
 from collections.abc import Iterator
@@ -35,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.errors import SourceLayoutError, UsageError
 from lsi_tools.core.geometry import compose, invert, matrix_to_quat, orthonormalize
 from lsi_tools.ingest.base import FrameChunk, option, scene_dirs
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, sha256_file
@@ -95,6 +97,17 @@ def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (a[:, :, None, :] * b[None, :, :, :]).sum(axis=1)
 
 
+def positive_focal(text: str) -> float:
+    """The ``--focal`` value: a finite number of pixels above zero (argparse names the option otherwise)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of pixels, found {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite focal length above 0 pixels, found {text!r}")
+    return v
+
+
 def read_split_file(path: Path) -> list[tuple[str, int]]:
     """[(seq-XX, line)] of a TrainSplit/TestSplit file; blank lines are skipped."""
     out = []
@@ -120,10 +133,12 @@ class SevenScenes:
     poses: str = option("raw: the published depth-sensor poses; rgb: moved to the colour camera",
                         choices=("raw", "rgb"), default="raw")
     focal: float = option("colour focal length in pixels (525 nominal colour; 585 is the depth camera's)",
-                          default=525.0)
+                          default=525.0, type=positive_focal)
     _state: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def frames(self) -> Iterator[FrameChunk]:
+        if not (math.isfinite(self.focal) and self.focal > 0):
+            raise UsageError(f"focal: expected a finite focal length above 0 pixels, found {self.focal!r}")
         self._state.update(notes=[], files={}, deviation=(0.0, ""), scenes=[])
         for scene, sdir in scene_dirs(Path(self.src), self.scenes, SCENES, SPLIT_FILES["train"], "7-Scenes"):
             yield self._scene_chunk(scene, sdir)
@@ -175,6 +190,11 @@ class SevenScenes:
         if (bottom > 1e-9).any():
             i = int(np.argmax(bottom > 1e-9))
             raise SourceLayoutError(paths[i], 4, "the last row 0 0 0 1", " ".join(f"{v:g}" for v in mats[i, 3]))
+        big = np.abs(mats[:, :3, :3]).max(axis=(1, 2)) > 1.0 + MAX_DEVIATION  # no rotation has such an entry
+        if big.any():
+            i = int(np.argmax(big))
+            raise SourceLayoutError(paths[i], None, "a rotation block (entries within [-1, 1])",
+                                    f"an entry {np.abs(mats[i, :3, :3]).max():.6g}")
         rot, dev = nearest_rotations(mats[:, :3, :3])
         worst = int(np.argmax(dev))
         if dev[worst] > MAX_DEVIATION:

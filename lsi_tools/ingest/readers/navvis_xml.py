@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.ingest.readers.text import decode_lines
 
 POSE_TAGS = ["pose", "id", "translation", "x", "y", "z", "rotation", "w", "x", "y", "z"]
 POSE_PATHS = ["", "id", "translation", "translation/x", "translation/y", "translation/z", "rotation",
@@ -43,6 +44,7 @@ def _pose_pattern(capture: bool) -> bytes:
 
 _POSE_RE = re.compile(_pose_pattern(capture=True))
 _HEAD_RE = re.compile(rb"(?:\xef\xbb\xbf)?(?:<\?xml[^<>&]*\?>)?\s*")
+_ENCODING_RE = re.compile(rb"(?:\xef\xbb\xbf)?\s*<\?xml[^>]*?encoding\s*=\s*[\"']([^\"']*)[\"']")
 _NOT_XML_CHAR_RE = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f]")
 _LT_PER_POSE = 22  # '<' characters in one <pose> block of the fixed shape
 SCAN_RE = re.compile(r"^\d{4}-\d{2}-\d{2}_\d{2}\.\d{2}\.\d{2}$")
@@ -72,6 +74,11 @@ def _parse(path: Path, data: bytes) -> ET.Element:
     except ET.ParseError as e:
         line, col = e.position
         raise SourceLayoutError(path, line, "well-formed XML", f"{e.msg.split(':')[0]} at column {col + 1}") from None
+    except (LookupError, ValueError, TypeError):  # expat knows no such encoding (encoding="foo")
+        m = _ENCODING_RE.match(data)
+        found = repr(m.group(1).decode("ascii", "replace")) if m else "one it cannot decode"
+        raise SourceLayoutError(path, 1, "an XML encoding declaration that names a known encoding (UTF-8)",
+                                f"encoding {found}") from None
 
 
 def _float(path: Path, where: str, text: str | None) -> float:
@@ -226,7 +233,7 @@ def read_split_list(path: Path, scans: set[str]) -> dict[str, tuple[str, int]]:
     """Official list -> {image_id ('<scan>/<id>'): (path name, line number)}, for the scans being converted
     (lines of other scans are skipped: TUM-LSI is one scan of a larger release)."""
     out: dict[str, tuple[str, int]] = {}
-    for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
+    for lineno, raw in enumerate(decode_lines(path, path.read_bytes()), start=1):
         line = raw.strip()
         if not line:
             continue
