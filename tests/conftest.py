@@ -17,3 +17,8 @@ def navvis_root() -> Path:
     if not (NAVVIS / "geo-reference.xml").is_file():
         pytest.skip(f"real NavVis Indoor data not found at {NAVVIS}")
     return NAVVIS
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--fuzz-long", action="store_true", default=False,
+                     help="run the parser fuzz tests (tests/fuzz) with 20x the examples: thousands per parser")

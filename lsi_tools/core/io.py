@@ -166,8 +166,11 @@ def _read_json_object(path: Path, what: str) -> dict[str, Any]:
 
 
 def _read_parquet(path: Path) -> pa.Table:
+    """A Parquet file's table, fully validated (Parquet does not check that strings are UTF-8 on reading)."""
     try:
-        return pq.read_table(path)
+        table = pq.read_table(path)
+        table.validate(full=True)
+        return table
     except (pa.ArrowException, OSError, ValueError, TypeError, KeyError, IndexError) as e:
         raise SourceLayoutError(path, None, "a Parquet file", " ".join(str(e).split())[:120]) from None
 

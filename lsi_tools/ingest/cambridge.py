@@ -152,9 +152,10 @@ class Cambridge:
 
     def _faulty(self, pl: PoseList) -> tuple[np.ndarray, np.ndarray]:
         """Flag and report each faulty line of one list: (boolean mask, unit camera_from_world quaternions)."""
-        norms = unit_quaternions(pl.q_cam_from_world, lambda i: (pl.path, pl.lines[i]), what="quaternion W P Q R")
-        norm = np.linalg.norm(pl.q_cam_from_world, axis=1)
-        far = np.linalg.norm(pl.centres, axis=1) > MAX_CENTRE
+        with np.errstate(over="ignore", invalid="ignore"):  # 1e300 overflows the norms: refused or flagged below
+            norms = unit_quaternions(pl.q_cam_from_world, lambda i: (pl.path, pl.lines[i]), what="quaternion W P Q R")
+            norm = np.linalg.norm(pl.q_cam_from_world, axis=1)
+            far = np.linalg.norm(pl.centres, axis=1) > MAX_CENTRE
         off = norms.error > NORM_TOL
         bad = far | off
         for i in np.flatnonzero(bad):

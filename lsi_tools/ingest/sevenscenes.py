@@ -48,6 +48,7 @@ SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt"}
 SEQ_RE = re.compile(r"seq-(\d{2})\Z")
 SPLIT_LINE_RE = re.compile(r"sequence(\d+)\Z")
 POSE_SUFFIX = ".pose.txt"
+COLOUR_SUFFIX = ".color.png"
 WIDTH, HEIGHT = 640, 480
 MAX_DEVIATION = 1e-2  # beyond this a block is not a noisy rotation but a broken file
 WARN_DEVIATION = 1e-3  # the release's own blocks stay below ~1.5e-4
@@ -122,6 +123,22 @@ def read_split_file(path: Path) -> list[tuple[str, int]]:
     return out
 
 
+def _refuse_colour_without_pose(folder: Path, names: list[str], poses: list[str]) -> None:
+    """A colour image without its pose file (a folder or nothing of that name) is refused, not skipped.
+
+    Counted first (one C-level count over the joined names): only a folder with more colour images than
+    pose files pays for finding which one. A folder where one frame lacks a pose and another lacks its
+    colour image has equal counts and is not caught here (the second is noted as a missing image).
+    """
+    if ("\n".join(names) + "\n").count(COLOUR_SUFFIX + "\n") <= len(poses):
+        return
+    have = {n[: -len(POSE_SUFFIX)] for n in poses}
+    stem = min(n[: -len(COLOUR_SUFFIX)] for n in names if n.endswith(COLOUR_SUFFIX)
+               and n[: -len(COLOUR_SUFFIX)] not in have)
+    what = "a folder" if (folder / (stem + POSE_SUFFIX)).is_dir() else "no such file"
+    raise SourceLayoutError(folder / (stem + POSE_SUFFIX), None, f"the pose file of {stem}{COLOUR_SUFFIX}", what)
+
+
 @dataclass(frozen=True)
 class SevenScenes:
     """Converter of Microsoft RGB-D 7-Scenes (one or more scene folders)."""
@@ -174,9 +191,11 @@ class SevenScenes:
         seq_col, stems, paths = [], [], []
         sroot = SourceRoot(sdir)
         for seq in seqs:
-            poses = sorted(n for n in sroot.names(seq) if n.endswith(POSE_SUFFIX))
+            names = sroot.names(seq)
+            poses = sorted(n for n in names if n.endswith(POSE_SUFFIX))
             if not poses:
                 raise SourceLayoutError(sdir / seq, None, "frame-XXXXXX.pose.txt files", "none")
+            _refuse_colour_without_pose(sdir / seq, names, poses)
             seq_col += [seq] * len(poses)
             stems += [n[: -len(POSE_SUFFIX)] for n in poses]
             base = f"{sdir}/{seq}/"

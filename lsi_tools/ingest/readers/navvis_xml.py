@@ -43,7 +43,9 @@ def _pose_pattern(capture: bool) -> bytes:
 
 
 _POSE_RE = re.compile(_pose_pattern(capture=True))
-_HEAD_RE = re.compile(rb"(?:\xef\xbb\xbf)?(?:<\?xml[^<>&]*\?>)?\s*")
+# The fast tier takes a declaration only without an encoding or with UTF-8/ASCII; any other goes to expat.
+_HEAD_RE = re.compile(rb"(?:\xef\xbb\xbf)?(?:<\?xml(?![^>]*encoding\s*=\s*[\"'](?!(?i:utf-8|us-ascii|ascii)[\"']))"
+                      rb"[^<>&]*\?>)?\s*")
 _ENCODING_RE = re.compile(rb"(?:\xef\xbb\xbf)?\s*<\?xml[^>]*?encoding\s*=\s*[\"']([^\"']*)[\"']")
 _NOT_XML_CHAR_RE = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f]")
 _LT_PER_POSE = 22  # '<' characters in one <pose> block of the fixed shape
