@@ -13,9 +13,11 @@ found gets a plain regression row in ``tests/bad_inputs/``.
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -24,7 +26,9 @@ from hypothesis import strategies as st
 from kit import lsi, snapshot
 from targets import OUT, TARGETS, Target
 
-EXAMPLES = 40  # per parser in the default run; --fuzz-long multiplies this by LONG_FACTOR
+from lsi_tools import cli
+
+EXAMPLES = 250  # per parser in the default run; --fuzz-long multiplies this by LONG_FACTOR
 LONG_FACTOR = 20
 
 # Byte strings that parsers trip over: encodings, line ends, separators, markup, YAML tags, path tricks.
@@ -72,28 +76,63 @@ def mutate(data: bytes, muts: list[tuple[str, int, int, bytes]]) -> bytes:
     return bytes(b)
 
 
-def check_case(target: Target, template: Path, data: bytes, argv: list[str]) -> None:
-    """Run the command on a copy of the tree holding ``data`` and check the contract."""
-    work = Path(tempfile.mkdtemp(prefix="fuzz-", dir=template.parent))
+def check_case(target: Target, tree: Path, data: bytes, argv: list[str]) -> None:
+    """Run the command on the tree with ``data`` in the target file and check the contract; the tree is
+    restored afterwards (one tree per parser, not a copy per case: creating and removing folders costs more
+    than the run on most disks)."""
+    path = tree / target.file
+    original = path.read_bytes()
+    out = tree.parent / "out"
     try:
-        tree = work / "tree"
-        shutil.copytree(template, tree, symlinks=True)
-        (tree / target.file).write_bytes(data)
+        path.write_bytes(data)
         before = snapshot(tree)
-        out = work / "out"
-        args = [str(out) if a == OUT else a.replace(str(template), str(tree)) for a in argv]
-        res = lsi(*args)
+        res = lsi(*[str(out) if a == OUT else a for a in argv])
         assert res.code in (0, 1, 2), f"exit {res.code}: {res.err}"
         assert "Traceback" not in res.err, res.err
         assert snapshot(tree) == before, "the input changed"
         if res.code != 0:
             assert not out.exists(), "a failed run left OUT behind"
     finally:
-        shutil.rmtree(work, ignore_errors=True)
+        path.write_bytes(original)
+        if out.exists():
+            shutil.rmtree(out)
+
+
+@pytest.fixture
+def workdir(tmp_path: Path) -> Iterator[Path]:
+    """A scratch folder in memory (/dev/shm) where there is one: each case writes OUT and its temporary
+    folder, and on some disks removing a folder takes milliseconds."""
+    shm = Path("/dev/shm")
+    if not (shm.is_dir() and os.access(shm, os.W_OK)):
+        yield tmp_path
+        return
+    d = Path(tempfile.mkdtemp(prefix="lsi-fuzz-", dir=shm))
+    try:
+        yield d
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.fixture
+def one_parser(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``cli.main`` builds its argparse tree on every call (a third of a case's time); build it once. The
+    parser is not changed by parsing, so every case still runs the real ``main``."""
+    parser = cli.build_parser()
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
 
 
 # Readers another helper owns (issue 13): a crash there is marked, not fixed here. Filled from the runs.
-OTHERS: dict[str, str] = {}
+_RIG_INT = ("OverflowError in ingest/rig.py _chunk: a rig camera width/height such as 99999999999999999999999 "
+            "is not bounded by the rig reader (readers/rig_model.py)")
+_TABLE_INT = ("OverflowError in readers/text_table.py _slow_table: a timestamp such as 99999999999999999999999 "
+              "overflows int64 nanoseconds")
+OTHERS: dict[str, str] = {
+    "rig lsi yaml": _RIG_INT,
+    "rig lsi json": _RIG_INT,
+    "Kalibr camchain": _RIG_INT + " (Kalibr resolution)",
+    "image list": _TABLE_INT,
+    "TUM trajectory": _TABLE_INT,
+}
 
 
 def _params() -> list:
@@ -105,17 +144,18 @@ def _params() -> list:
 
 
 @pytest.mark.parametrize("target", _params())
-def test_fuzz_parser(target: Target, tmp_path: Path, request: pytest.FixtureRequest) -> None:
-    template = tmp_path / "template"
-    argv = target.build(template)
-    valid = (template / target.file).read_bytes()
-    check_case(target, template, valid, argv)  # the starting point itself must convert
+@pytest.mark.usefixtures("one_parser")
+def test_fuzz_parser(target: Target, workdir: Path, request: pytest.FixtureRequest) -> None:
+    tree = workdir / "tree"
+    argv = target.build(tree)
+    valid = (tree / target.file).read_bytes()
+    check_case(target, tree, valid, argv)  # the starting point itself must run cleanly
     n = EXAMPLES * (LONG_FACTOR if request.config.getoption("--fuzz-long") else 1)
 
     @settings(max_examples=n, deadline=None, derandomize=not request.config.getoption("--fuzz-long"),
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(MUTATIONS)
     def fuzz(muts: list[tuple[str, int, int, bytes]]) -> None:
-        check_case(target, template, mutate(valid, muts), argv)
+        check_case(target, tree, mutate(valid, muts), argv)
 
     fuzz()
