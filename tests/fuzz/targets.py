@@ -104,6 +104,14 @@ def _kapture(root: Path) -> list[str]:
     return _rig_args(paths)
 
 
+def _euroc_images(root: Path) -> list[str]:
+    paths = two_sample_capture(root / "src", [camera("cam0")], IMAGES)
+    paths["images"] = root / "src" / "mav0" / "cam0" / "data.csv"
+    paths["images"].parent.mkdir(parents=True)
+    paths["images"].write_text("#timestamp [ns],filename\n0,a.png\n500000000,b.png\n1000000000,c.png\n")
+    return _rig_args(paths)
+
+
 def _georef(root: Path) -> list[str]:
     paths = two_sample_capture(root / "src", [camera("cam0")], IMAGES)
     g = write_georef(root / "src" / "georef.yaml", {
@@ -159,6 +167,7 @@ TARGETS = [
     Target("EuRoC trajectory", "convert rig", "src/data.csv", _euroc),
     Target("kapture trajectory", "convert rig", "src/trajectories.txt", _kapture),
     Target("image list", "convert rig", "src/images.txt", _rig),
+    Target("EuRoC image list", "convert rig", "src/mav0/cam0/data.csv", _euroc_images),
     Target("georef yaml", "convert rig", "src/georef.yaml", _georef),
     Target("pose CSV", "convert csv", "src/poses.csv", _csv),
     Target("JPEG header (convert)", "convert csv", "src/seq1/a.jpg", _csv),

@@ -129,9 +129,13 @@ _TABLE_INT = ("OverflowError in readers/text_table.py _slow_table: a timestamp s
 OTHERS: dict[str, str] = {
     "rig lsi yaml": _RIG_INT,
     "rig lsi json": _RIG_INT,
-    "Kalibr camchain": _RIG_INT + " (Kalibr resolution)",
+    "Kalibr camchain": _RIG_INT + " (Kalibr resolution); TypeError in readers/rig_kalibr.py read_kalibr_rig when "
+                       "a camera's value is null ('cam1:' with nothing under it)",
     "image list": _TABLE_INT,
+    "EuRoC image list": _TABLE_INT,
     "TUM trajectory": _TABLE_INT,
+    "EuRoC trajectory": _TABLE_INT,
+    "kapture trajectory": _TABLE_INT,
 }
 
 
