@@ -199,3 +199,20 @@ def test_read_all_reads_files_larger_than_one_chunk(tmp_path):
     (tmp_path / "big").write_bytes(big)
     (tmp_path / "small").write_bytes(b"1 2\r\n")
     assert read_all([tmp_path / "big", tmp_path / "small"]) == [big, b"1 2\r\n"]
+
+
+def test_matrix_files_fast_and_slow_paths_read_the_same_numbers():
+    """The Arrow path (all files at once) and the Python path (taken when Arrow refuses something Python
+    reads: a BOM, CR line ends, '0.1_0') give the same float64 values."""
+    from lsi_tools.ingest.readers.text import _matrix_fast, matrix_files
+
+    rows = ["9.9935108e-001\t-2.6544460e-002\t2.4366399e-002\t-3.2245651e-001", "0 1 0 0.1", "0 0 1 -1e-300",
+            "0 0 0 1"]
+    expected = [[float(v) for v in r.split()] for r in rows]
+    crlf = ("\r\n".join(rows) + "\r\n").encode()
+    fast = [crlf, crlf.replace(b"\t", b"   ").replace(b"\r\n", b"\n")]
+    slow = [crlf.replace(b"\r\n", b"\r"), b"\xef\xbb\xbf" + crlf, crlf.replace(b"0.1", b"0.1_0")]
+    assert _matrix_fast(fast, 4, 4) is not None and all(_matrix_fast([d], 4, 4) is None for d in slow)
+    assert matrix_files(fast, ["a", "b"], 4, 4).tolist() == [expected] * 2
+    got = matrix_files(slow, ["c", "d", "e"], 4, 4)
+    assert got[:2].tolist() == [expected] * 2 and got[2, 1, 3] == 0.1

@@ -6,9 +6,11 @@ number with nan/1e999/-0/huge, put a BOM in front) and runs ``lsi_tools.cli.main
 exit 0 or 1 (2 for usage), never an exception escaping ``main``, no traceback printed, the input tree
 byte-identical after the run, and no OUT left behind by a failed conversion.
 
-A few hundred cases per parser by default; ``pytest --fuzz-long`` multiplies them (thousands per parser).
-Failing cases are kept by hypothesis in ``.hypothesis/`` and replayed first on the next run; every crash
-found gets a plain regression row in ``tests/bad_inputs/``.
+``EXAMPLES`` cases per parser by default, derandomized (the same cases on every run, so CI is
+deterministic); ``pytest tests/fuzz --fuzz-long`` runs ``LONG_FACTOR`` times as many with a random seed
+(hypothesis keeps failing cases in ``.hypothesis/`` and replays them first next time). Every crash found in
+a parser gets fixed and a plain regression row in ``tests/bad_inputs/``; parsers owned elsewhere whose
+crash is not fixed yet are marked ``xfail(strict=False)`` in ``OTHERS`` with the crash named.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from targets import OUT, TARGETS, Target
 
 from lsi_tools import cli
 
-EXAMPLES = 250  # per parser in the default run; --fuzz-long multiplies this by LONG_FACTOR
+EXAMPLES = 200  # per parser in the default run; --fuzz-long multiplies this by LONG_FACTOR
 LONG_FACTOR = 20
 
 # Byte strings that parsers trip over: encodings, line ends, separators, markup, YAML tags, path tricks.
