@@ -4,6 +4,7 @@ files, OS errors. Every case: the exit code, one clear line, no traceback, input
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -136,7 +137,7 @@ def _break(root: Path, how: str) -> None:
 @pytest.mark.parametrize("how, text", [
     ("missing-column", "column 'camera_id' is missing"), ("nan-quaternion", "NaN or infinite pose"),
     ("non-unit", "non-unit quaternion"), ("zero-quaternion", "non-unit quaternion"),
-    ("duplicate-id", "duplicate image_id"), ("manifest-list", "expected a JSON object"),
+    ("duplicate-id", "duplicate image_id"), ("manifest-list", "JSON object"),
     ("manifest-wrong-types", "'source' should be object"),
 ])
 @pytest.mark.parametrize("command", ["split", "export", "prepare", "train"])
@@ -154,9 +155,9 @@ def test_commands_refuse_a_broken_dataset_before_any_work(dataset, tmp_path, how
 def test_a_foreign_split_file_is_an_error_not_a_crash(dataset):
     pq.write_table(pa.table({"a": [1, 2]}), dataset / "splits" / "f.parquet")
     res = lsi("validate", dataset, "--split", "f")
-    assert res.code == 1 and "not an lsi split" in res.err and "Traceback" not in res.err, res.err
+    assert res.code == 1 and "split table" in res.err and "Traceback" not in res.err, res.err
     res = lsi("train", dataset, "--split", "f", "--epochs", "1")
-    assert_refused(res, "f.parquet", "not an lsi split")
+    assert_refused(res, "f.parquet", "split table")
 
 
 def test_a_split_made_for_other_frames_is_refused(dataset):
@@ -194,3 +195,65 @@ def test_disk_full_leaves_nothing_behind(tmp_path):
         assert [p.name for p in mnt.iterdir()] == []
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+@pytest.mark.parametrize("extra, text", [({"width": 10**20}, "'width': pixels in 1.."),
+                                         ({"height": 0}, "'height': pixels in 1..")])
+def test_rig_image_sizes_out_of_range_are_refused_at_their_line(tmp_path, extra, text):
+    from rig_fakes import camera, two_sample_capture
+
+    paths = two_sample_capture(tmp_path / "cap", [camera("cam0", **extra)], [(0.5, "cam0", "a.png")])
+    res = lsi("convert", "rig", "--rig", paths["rig"], "--trajectory", paths["trajectory"], "--images",
+              paths["images"], tmp_path / "out", "--max-gap-ms", "5000")
+    assert_refused(res, "rig.yaml:", text)
+
+
+def test_a_kalibr_camera_without_a_body_is_refused(tmp_path):
+    from rig_fakes import two_sample_capture
+
+    paths = two_sample_capture(tmp_path / "cap", [], [(0.5, "cam0", "a.png")])
+    (tmp_path / "cap" / "camchain.yaml").write_text("cam0:\n  camera_model: pinhole\ncam1:\n")
+    res = lsi("convert", "rig", "--rig", tmp_path / "cap" / "camchain.yaml", "--trajectory", paths["trajectory"],
+              "--images", paths["images"], tmp_path / "out")
+    assert res.code == 1 and "camchain.yaml" in res.err and "Traceback" not in res.err, res.err
+
+
+def test_writers_never_reach_into_the_source_a_dataset_links_to(release, tmp_path):
+    from kit import write_jpeg
+
+    write_jpeg(release / "images" / "2020-01-01_10.00.00" / "00000-cam0.jpg", 32, 24)
+    ds = tmp_path / "ds"
+    assert lsi("convert", "navvis-indoor", release, ds, "-q").code == 0  # images linked into the release
+    before = snapshot(release)
+    assert_refused(lsi("export", ds, "--format", "tum", release, "--overwrite"), "DEST is the input")
+    img = release / "images" / "2020-01-01_10.00.00" / "00000-cam0.jpg"
+    assert_refused(lsi("validate", ds, "--json", img, "--overwrite", "-q"), "the input")
+    assert snapshot(release) == before
+
+
+def test_overwrite_replaces_only_what_lsi_wrote(release, tmp_path):
+    mine = tmp_path / "mine"
+    (mine / "sub").mkdir(parents=True)
+    (mine / "notes.txt").write_text("keep me")
+    before = snapshot(mine)
+    assert_refused(lsi("convert", "navvis-indoor", release, mine, "--overwrite"), "was not written by lsi")
+    assert snapshot(mine) == before
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    ds = io.write_dataset(tmp_path / "ds", grid_frames(6, 2), minimal_manifest()).root
+    assert_refused(lsi("validate", ds, "--json", fifo, "--overwrite", "-q"), "not a regular file")
+
+
+@pytest.mark.parametrize("args", [
+    ["evaluate", "{ds}", "--split", "r", "--model", "{tmp}/m.pt", "--report", "{tmp}/r.json", "--html", "{tmp}/r.json"],
+    ["evaluate", "{ds}", "--split", "r", "--model", "{tmp}/m.pt", "--json", "{tmp}/r.json", "--report", "{tmp}/r.json"],
+    ["evaluate", "{ds}", "--split", "r", "--model", "{tmp}/m.pt", "--html", "{tmp}/r.html"],
+    ["validate", "{ds}", "--json", "{tmp}/r.json", "--html", "{tmp}/r.json"],
+    ["export", "{ds}", "--format", "tum", ""],
+    ["convert", "csv", "{tmp}/p.csv", "", "--rotation", "world_from_cam"],
+])
+def test_outputs_that_collide_or_are_the_current_folder_exit_2(dataset, tmp_path, args):
+    before = snapshot(tmp_path)
+    res = lsi(*[a.format(ds=dataset, tmp=tmp_path) for a in args])
+    assert res.code == 2 and "Traceback" not in res.err, res.err
+    assert snapshot(tmp_path) == before

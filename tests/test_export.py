@@ -117,7 +117,7 @@ def test_colmap_export_reads_back_in_pycolmap_with_hand_poses(tmp_path):
     written = sevenscenes_scene(tmp_path / "src", frames=2)
     assert main(["convert", "7scenes", str(tmp_path / "src"), str(tmp_path / "ds"), "-q"]) == 0
     assert main(["export", str(tmp_path / "ds"), "--format", "colmap", str(tmp_path / "cm")]) == 0
-    assert sorted(p.name for p in (tmp_path / "cm").iterdir()) == ["test", "train"]  # 7-Scenes' own split
+    assert sorted(p.name for p in (tmp_path / "cm").iterdir()) == [".lsi-output", "test", "train"]  # own split
     rec = pycolmap.Reconstruction()
     rec.read_text(str(tmp_path / "cm" / "train"))
     assert rec.num_images() == 2 and rec.num_cameras() == 1

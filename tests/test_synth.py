@@ -189,7 +189,7 @@ def test_same_seed_same_bytes_other_seed_other_posters(tmp_path):
     a = synthesize(tmp_path / "a", locations=2, image_size=(24, 16), seed=1)
     b = synthesize(tmp_path / "b", locations=2, image_size=(24, 16), seed=1)
     c = synthesize(tmp_path / "c", locations=2, image_size=(24, 16), seed=2)
-    files = sorted(p.relative_to(a.root) for p in a.root.rglob("*") if p.is_file())
+    files = sorted(p.relative_to(a.root) for p in a.root.rglob("*") if p.is_file() and p.name != ".lsi-output")
     assert len(files) == 12 + 10
     for rel in files:
         assert (a.root / rel).read_bytes() == (b.root / rel).read_bytes(), rel
@@ -272,6 +272,11 @@ def test_refuses_to_overwrite_and_bad_sizes(tmp_path, capsys):
     assert main(["synth", str(dest), "--locations", "1", "--image-size", "16x12"]) == 1
     assert "already exists" in capsys.readouterr().err
     assert main(["synth", str(dest), "--image-size", "16by12"]) == 2
-    assert main(["synth", str(dest), "--locations", "1", "--image-size", "16x12", "--overwrite", "-q"]) == 0
-    assert not (dest / "keep").exists() and (dest / "ground_truth.parquet").is_file()
+    # --overwrite replaces only folders lsi wrote: a user's folder is kept, with a clear refusal
+    assert main(["synth", str(dest), "--locations", "1", "--image-size", "16x12", "--overwrite", "-q"]) == 1
+    assert "was not written by lsi" in capsys.readouterr().err and (dest / "keep").read_text() == "mine"
+    (dest / "keep").unlink()  # an empty folder may be replaced, and so may what lsi wrote itself
+    for _ in range(2):
+        assert main(["synth", str(dest), "--locations", "1", "--image-size", "16x12", "--overwrite", "-q"]) == 0
+    assert (dest / "ground_truth.parquet").is_file()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no temporary left behind

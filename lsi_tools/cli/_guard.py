@@ -7,6 +7,8 @@ import argparse
 import dataclasses
 import difflib
 import importlib.util
+import json
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -14,6 +16,8 @@ from lsi_tools.core.atomic import refuse_overlap
 from lsi_tools.core.errors import MissingExtraError, UsageError
 
 DATASET_FILES = ("dataset.json", "frames.parquet", "splits", "images")
+DESTINATIONS = {"convert": ("out",), "export": ("dest",), "synth": ("dest",), "demo": ("dir",),
+                "validate": ("json", "html"), "train": ("model",), "evaluate": ("json", "report", "html")}
 # command -> modules it needs and the extra that brings them (checked before any work)
 EXTRAS = {"synth": [("open3d", "3d"), ("trimesh", "3d")], "demo": [("open3d", "3d"), ("trimesh", "3d")],
           "train": [("torch", "torch"), ("cv2", "torch")], "evaluate": [("torch", "torch"), ("cv2", "torch")],
@@ -59,7 +63,22 @@ def require_extras(args: argparse.Namespace) -> None:
 
 
 def _dataset_inputs(root: Path) -> list[Path]:
-    return [root / f for f in DATASET_FILES]
+    """The dataset's files, and the source it was converted from: its images may be links into that source,
+    so writing there could destroy what the dataset points at."""
+    out = [root / f for f in DATASET_FILES]
+    try:
+        src = json.loads((root / "dataset.json").read_text(encoding="utf-8"))["source"]["root"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return out  # an unreadable manifest is refused later, by the command's own reader
+    if isinstance(src, str) and src:
+        out.append(Path(src))
+    return out
+
+
+def _distinct(paths: list[Path | None], what: str) -> None:
+    real = [Path(os.path.realpath(p)) for p in paths if p is not None]
+    if len(set(real)) < len(real):
+        raise UsageError(f"{what} name the same file; give each its own")
 
 
 def _convert_inputs(args: argparse.Namespace) -> list[Path]:
@@ -86,12 +105,19 @@ def check_destinations(args: argparse.Namespace) -> None:
         targets = [p for p in (args.json, args.html) if p is not None]
         for p in targets:
             refuse_overlap(p, _dataset_inputs(args.out), roots=[args.out], what="the report file")
-        if len(targets) == 2 and Path(targets[0]).resolve() == Path(targets[1]).resolve():
-            raise UsageError("--json and --html name the same file")
+        _distinct(targets, "--json and --html")
     elif cmd == "train" and args.model is not None:
         refuse_overlap(args.model, _dataset_inputs(args.out), roots=[args.out], what="--model")
     elif cmd == "evaluate":
+        if args.html is not None and args.report is None:
+            raise UsageError("--html re-renders the report given with --report: give --report too")
         inputs = [*_dataset_inputs(args.out), args.model]
-        for p in (args.json, args.report, args.html):
+        json_out = args.json or args.model.with_suffix(".eval.json")
+        _distinct([json_out, args.report, args.html], "--json (or its default), --report and --html")
+        for p in (json_out, args.report, args.html):
             if p is not None:
                 refuse_overlap(p, inputs, roots=[args.out], what="the output file")
+    for name in DESTINATIONS.get(cmd, ()):  # an empty path means the current folder: never a destination
+        if getattr(args, name, None) is not None and str(getattr(args, name)) in ("", "."):
+            flag = name.upper() if name in ("out", "dest", "dir") else "--" + name
+            raise UsageError(f"{flag}: give a folder or file to write, not the current folder")

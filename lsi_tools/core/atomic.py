@@ -30,6 +30,9 @@ from pathlib import Path
 from lsi_tools.core.errors import LsiError, OutputExistsError
 
 log = logging.getLogger(__name__)
+MARKER = ".lsi-output"  # written into every folder lsi makes: --overwrite replaces only folders that carry it
+# Folders lsi made before the marker existed, recognised by what they hold.
+_OLD_MARKERS = ("dataset.json", "ground_truth.parquet")
 _TMP_RE = re.compile(r"\.tmp-(\d+)-[0-9a-f]{8}$")
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
@@ -162,6 +165,9 @@ def atomic_file(path: str | Path, overwrite: bool = True, lock: bool = False) ->
             remove_stale(path)
         if not overwrite and (path.exists() or path.is_symlink()):
             raise OutputExistsError(path)
+        if path.exists() and not path.is_file():
+            raise LsiError(f"{path}: exists and is not a regular file (a folder or a device?); refusing to "
+                           "replace it")
         tmp = _tmp_sibling(path)
         try:
             yield tmp
@@ -187,16 +193,29 @@ def atomic_dir(out: str | Path, overwrite: bool = False) -> Iterator[Path]:
         remove_stale(out)
         if (out.exists() or out.is_symlink()) and not overwrite:
             raise OutputExistsError(out)
-        if out.exists() and not out.is_dir():
-            raise LsiError(f"{out}: exists and is not a folder; refusing to replace a file with a folder")
+        if out.exists():
+            _refuse_foreign(out)
         tmp = _tmp_sibling(out)
         tmp.mkdir()
         try:
             yield tmp
+            (tmp / MARKER).write_text("written by lsi_tools; --overwrite may replace this folder\n")
             _replace_dir(tmp, out)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
+
+
+def _refuse_foreign(out: Path) -> None:
+    """--overwrite replaces a folder lsi wrote (or an empty one), never a user's folder or a file."""
+    if not out.is_dir() or out.is_symlink():
+        raise LsiError(f"{out}: exists and is not a folder lsi wrote; refusing to replace it (remove it yourself "
+                       "or choose another destination)")
+    with os.scandir(out) as it:
+        names = {e.name for e in it}
+    if names and MARKER not in names and not names & set(_OLD_MARKERS):
+        raise LsiError(f"{out}: exists and was not written by lsi (no {MARKER} in it); --overwrite replaces only "
+                       "lsi's own folders: remove it yourself or choose another destination")
 
 
 def _real(p: str | Path) -> Path:

@@ -49,7 +49,7 @@ def _next_count(path: Path, lines: list[str], k: int, what: str) -> tuple[int, i
     if k >= len(lines) or (what == "camera" and lines[k].lstrip().startswith("#")):
         return -1, k
     tok = lines[k].split()
-    if len(tok) != 1 or not tok[0].isdigit():
+    if len(tok) != 1 or not tok[0].isascii() or not tok[0].isdigit():  # int() reads other digits too
         raise SourceLayoutError(path, k + 1, f"the {what} count (one integer)", repr(lines[k].strip()[:60]))
     return int(tok[0]), k
 
@@ -112,6 +112,12 @@ def read_nvm(path: Path) -> NvmCameras:
     if bad_f.any():
         i = int(np.flatnonzero(bad_f)[0])
         raise SourceLayoutError(path, k + 2 + i, "a positive focal length", f"{nums[i, 0]:g}")
+    seen: dict[str, int] = {}
+    for i, name in enumerate(names):
+        stem = name.rsplit(".", 1)[0]
+        if stem in seen:
+            raise SourceLayoutError(path, k + 2 + i, "each image once", f"{name!r} again (line {k + 2 + seen[stem]})")
+        seen[stem] = i
     further = _count_further_models(path, lines, k + 1 + count)
     return NvmCameras(path, names, nums[:, 0].copy(), nums[:, 1:5].copy(), nums[:, 5:8].copy(), nums[:, 8].copy(),
                       np.arange(k + 2, k + 2 + count), further)

@@ -26,7 +26,7 @@ import numpy as np
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import compose, invert, rotation_error_deg
 from lsi_tools.ingest.readers.lined import get_field, get_numbers, line_of
-from lsi_tools.ingest.readers.rig_model import Rig, RigCamera, rigid_matrix
+from lsi_tools.ingest.readers.rig_model import MAX_SIDE, Rig, RigCamera, rigid_matrix
 
 CHAIN_TOL_M, CHAIN_TOL_DEG = 1e-3, 0.01
 KALIBR_DISTORTION = {"none": ("PINHOLE", 0), "radtan": ("OPENCV", 4), "equidistant": ("OPENCV_FISHEYE", 4),
@@ -40,6 +40,9 @@ Pose = tuple[np.ndarray, np.ndarray]   # (q (4,), t (3,)) of one a_from_b transf
 def _kalibr_intrinsics(path: Path, name: str, cam: Any, notes: list[str]
                        ) -> tuple[str | None, int | None, int | None, tuple[float, ...] | None]:
     res = get_numbers(path, cam, "resolution", 2, "(width, height)")
+    if not ((res > 0) & (res <= MAX_SIDE) & (res == np.round(res))).all():
+        raise SourceLayoutError(path, line_of(cam, "resolution"), f"'resolution': two whole pixel counts in "
+                                f"1..{MAX_SIDE}", repr(res.tolist())[:60])
     width, height = int(res[0]), int(res[1])
     model = get_field(path, cam, "camera_model", str, "pinhole, omni, ds or eucm")
     dist = get_field(path, cam, "distortion_model", str, "none, radtan, equidistant or fov", "none")

@@ -16,7 +16,7 @@ from typing import Any
 
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.ingest.readers.lined import get_field, get_numbers, line_of
-from lsi_tools.ingest.readers.rig_model import COLMAP_PARAMS, Rig, RigCamera, check_unique_ids, unit_quat
+from lsi_tools.ingest.readers.rig_model import COLMAP_PARAMS, MAX_SIDE, Rig, RigCamera, check_unique_ids, unit_quat
 
 
 def _intrinsics(path: Path, cam: Any) -> tuple[str | None, int | None, int | None, tuple[float, ...] | None]:
@@ -27,6 +27,9 @@ def _intrinsics(path: Path, cam: Any) -> tuple[str | None, int | None, int | Non
         raise SourceLayoutError(path, line_of(cam, "model"), "a COLMAP camera model name", repr(model))
     width = get_field(path, cam, "width", int, "the image width in pixels")
     height = get_field(path, cam, "height", int, "the image height in pixels")
+    for key, v in (("width", width), ("height", height)):
+        if not 0 < v <= MAX_SIDE:
+            raise SourceLayoutError(path, line_of(cam, key), f"{key!r}: pixels in 1..{MAX_SIDE}", repr(v)[:40])
     params = get_numbers(path, cam, "params", COLMAP_PARAMS[model], f"{COLMAP_PARAMS[model]} numbers for {model}")
     return model, width, height, tuple(float(x) for x in params)
 

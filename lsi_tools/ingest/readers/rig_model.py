@@ -14,6 +14,7 @@ from lsi_tools.core.geometry import matrix_to_quat, orthonormalize, quat_normali
 from lsi_tools.ingest.readers.lined import get_field, line_of
 
 QUAT_TOL = 1e-3
+MAX_SIDE = 2**31 - 1  # image sides are int32 in the frame table
 MATRIX_TOL = 1e-3
 COLMAP_PARAMS = {"SIMPLE_PINHOLE": 3, "PINHOLE": 4, "SIMPLE_RADIAL": 4, "RADIAL": 5, "OPENCV": 8,
                  "OPENCV_FISHEYE": 8, "FULL_OPENCV": 12, "FOV": 5, "SIMPLE_RADIAL_FISHEYE": 4,
