@@ -94,12 +94,28 @@ def test_a_report_inside_the_dataset_folder_is_fine(dataset):
     (["train", "{ds}", "--split", "r", "--lr", "nan"], "--lr"),
     (["synth", "{tmp}/s", "--locations", "0"], "--locations"),
     (["synth", "{tmp}/s", "--image-size", "0x0"], "--image-size"),
+    (["synth", "{tmp}/s", "--image-size", "24x32"], "--image-size"),
+    (["demo", "{tmp}/d", "--locations", "2", "--no-train"], "--locations"),
+    (["split", "{ds}", "--name=-x", "--mode", "random"], "--name"),
+    (["convert", "rig", "--rig", "a", "--trajectory", "b", "--images", "c", "{tmp}/o", "--shot-tolerance-ms", "-1"],
+     "--shot-tolerance-ms"),
 ])
 def test_bad_option_values_exit_2_naming_the_option(dataset, tmp_path, args, option):
     before = snapshot(tmp_path)
     res = lsi(*[a.format(ds=dataset, tmp=tmp_path) for a in args])
-    assert res.code == 2 and option in res.err and "Traceback" not in res.err, res.err
+    assert_refused(res, option, code=2)
     assert snapshot(tmp_path) == before
+
+
+def test_options_a_source_cannot_use_are_refused_not_ignored(release, tmp_path):
+    from rig_fakes import camera, two_sample_capture
+
+    assert_refused(lsi("convert", "navvis-indoor", release, tmp_path / "o", "--ceiling-camera", "cam9"),
+                   "--ceiling-camera cam9", code=2)
+    paths = two_sample_capture(tmp_path / "cap", [camera("cam0")], [(0.5, "cam0", "a.png")])
+    res = lsi("convert", "rig", "--rig", paths["rig"], "--trajectory", paths["trajectory"], "--images",
+              paths["images"], tmp_path / "r", "--device", "x")
+    assert_refused(res, "--device", code=2)
 
 
 def test_format_names_are_case_insensitive_with_a_suggestion(release, tmp_path):
@@ -126,6 +142,13 @@ def _break(root: Path, how: str) -> None:
         ids = t.column("image_id").to_pylist()
         ids[1] = ids[0]
         pq.write_table(t.set_column(i, t.schema.field(i), pa.array(ids)), root / "frames.parquet")
+    elif how in ("unsafe-sequence", "nul-camera", "odd-source-split"):
+        col, val = {"unsafe-sequence": ("sequence", "../../evil"), "nul-camera": ("camera_id", "c\x00m"),
+                    "odd-source-split": ("source_split", "banana")}[how]
+        i = t.schema.get_field_index(col)
+        pq.write_table(t.set_column(i, t.schema.field(i), pa.array([val] * t.num_rows)), root / "frames.parquet")
+    elif how == "no-rows":
+        pq.write_table(t.slice(0, 0), root / "frames.parquet")
     elif how == "manifest-list":
         (root / "dataset.json").write_text("[]")
     elif how == "manifest-wrong-types":
@@ -138,7 +161,9 @@ def _break(root: Path, how: str) -> None:
     ("missing-column", "column 'camera_id' is missing"), ("nan-quaternion", "NaN or infinite pose"),
     ("non-unit", "non-unit quaternion"), ("zero-quaternion", "non-unit quaternion"),
     ("duplicate-id", "duplicate image_id"), ("manifest-list", "JSON object"),
-    ("manifest-wrong-types", "'source' should be object"),
+    ("manifest-wrong-types", "'source' should be object"), ("unsafe-sequence", "sequence that is not a safe name"),
+    ("nul-camera", "camera_id that is not a safe name"), ("odd-source-split", "source_split other than"),
+    ("no-rows", "no frames"),
 ])
 @pytest.mark.parametrize("command", ["split", "export", "prepare", "train"])
 def test_commands_refuse_a_broken_dataset_before_any_work(dataset, tmp_path, how, text, command):

@@ -17,7 +17,9 @@ import sys
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from typing import NoReturn
 
+import numpy as np
 from rich.markup import escape
 
 from lsi_tools import __version__
@@ -38,8 +40,15 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad usage is one line naming the option (argparse's default prints the whole usage block first)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lsi", description="Visual-localization datasets: convert, split, "
+    parser = _Parser(prog="lsi", description="Visual-localization datasets: convert, split, "
                                      "validate. Exit codes: 0 ok, 1 data or check failed, 2 bad usage.")
     parser.add_argument("--version", action="version", version=f"lsi_tools {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -67,6 +76,20 @@ def _add_common(p: argparse.ArgumentParser) -> None:
 
 
 _TMP = re.compile(r"/\.([^/]+)\.tmp-\d+-[0-9a-f]{8}")
+
+
+def _error(text: str) -> None:
+    """One line on stderr, whatever the message holds (YAML errors carry newlines of their own)."""
+    err.print(f"[red]error[/red]: {escape(' '.join(text.split()))}")
+
+
+def _destination(args: argparse.Namespace) -> str:
+    """What the command was writing, for an OS error that names no file (disk full inside a library)."""
+    for name in ("out", "dest", "dir", "json", "html", "model"):
+        v = getattr(args, name, None)
+        if v is not None and (name != "out" or args.command == "convert"):
+            return f"while writing {v}"
+    return ""
 
 
 class Terminated(BaseException):
@@ -126,24 +149,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as e:  # argparse has printed usage (exit 2) or --help / --version (exit 0)
         return int(e.code or 0) if not isinstance(e.code, str) else 2
     try:
-        with _signals_unwind(), _logging(getattr(args, "verbose", False)):
+        # numpy's overflow warnings would be a second stderr line: the checks after them refuse the values
+        with _signals_unwind(), _logging(getattr(args, "verbose", False)), np.errstate(all="ignore"):
             require_extras(args)
             check_destinations(args)
             return int(args.func(args))
     except ValidationError as e:
         for p in e.problems:
-            err.print(f"[red]error[/red]: {escape(str(p))}")
+            _error(str(p))
         return 1
     except UsageError as e:
-        err.print(f"[red]error[/red]: {escape(str(e))}")
+        _error(str(e))
         return 2
     except LsiError as e:
-        err.print(f"[red]error[/red]: {escape(str(e))}")
+        _error(str(e))
         return 1
     except OSError as e:  # permission, disk full, name too long, a folder where a file is expected, ...
         path = e.filename2 or e.filename  # a failed rename names its destination second
-        where = _TMP.sub(r"/\1", str(path)) + ": " if path else ""  # the target, not its temporary twin
-        err.print(f"[red]error[/red]: {escape(where + (e.strerror or str(e)))} (nothing was left half-written)")
+        where = _TMP.sub(r"/\1", str(path)) if path else _destination(args)  # the target, not its temp twin
+        _error((f"{where}: " if where else "") + (e.strerror or str(e)) + " (nothing was left half-written)")
         return 1
     except KeyboardInterrupt:
         err.print("interrupted (nothing was left half-written)")

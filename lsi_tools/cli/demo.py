@@ -18,6 +18,7 @@ from lsi_tools.cli.synth import add_capture_options
 from lsi_tools.core.values import int_in
 
 SPLITS = (("official", ["--mode", "official"]), ("spatial-2m", ["--mode", "spatial", "--min-gap", "2"]))
+MIN_LOCATIONS = 8  # the spatial split needs test regions and a gap with training left around them
 TRAIN_SPLIT = "spatial-2m"  # the regressor is trained and tested where test is not a copy of train
 
 
@@ -28,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "the reference regressor on the spatial split (with the [torch] extra).")
     p.add_argument("dir", metavar="DIR", type=Path, nargs="?", default=Path("demo"),
                    help="working folder (default: ./demo)")
-    add_capture_options(p)
+    add_capture_options(p, min_locations=MIN_LOCATIONS)
     p.add_argument("--overwrite", action="store_true", help="replace results of an earlier demo in DIR")
     p.add_argument("--no-train", action="store_true", help="stop after the reports (no regressor)")
     p.add_argument("--epochs", type=int_in(1, 100_000), default=60, help="regressor training epochs (default 60)")

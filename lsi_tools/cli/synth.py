@@ -18,13 +18,17 @@ def image_size(text: str) -> tuple[int, int]:
     parts = text.lower().split("x")
     if len(parts) != 2 or not all(p.isdigit() and 4 <= int(p) <= MAX_SIDE for p in parts):
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 320x240 (each 4..{MAX_SIDE}), got {text!r}")
+    if int(parts[0]) <= int(parts[1]):
+        raise argparse.ArgumentTypeError(f"expected a landscape WIDTHxHEIGHT (width above height: the images are "
+                                         f"stored sideways), got {text!r}")
     return int(parts[0]), int(parts[1])
 
 
-def add_capture_options(p: argparse.ArgumentParser) -> None:
-    """The options shared by ``lsi synth`` and ``lsi demo``."""
-    p.add_argument("--locations", type=int_in(1, 100_000), default=DEFAULT_LOCATIONS,
-                   help=f"capture locations, about 1 m apart, 6 images each (default {DEFAULT_LOCATIONS})")
+def add_capture_options(p: argparse.ArgumentParser, min_locations: int = 1) -> None:
+    """The options shared by ``lsi synth`` and ``lsi demo`` (whose splits need at least a few locations)."""
+    p.add_argument("--locations", type=int_in(min_locations, 100_000), default=DEFAULT_LOCATIONS,
+                   help=f"capture locations, about 1 m apart, 6 images each (default {DEFAULT_LOCATIONS}"
+                        + (f", at least {min_locations}" if min_locations > 1 else "") + ")")
     p.add_argument("--image-size", type=image_size, default=image_size(DEFAULT_SIZE), metavar="WxH",
                    help=f"stored image size, landscape: images are stored sideways (default {DEFAULT_SIZE})")
     p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0,

@@ -31,9 +31,13 @@ def open_dataset(root: str | Path) -> Dataset:
         found += check_frames(ds.frames)
         if not any(f.code in ("missing-column", "column-type") for f in found):
             found += check_intrinsics(ds.frames)
-    problems = [f"{ds.root}/{f.message}" for f in found if f.level == "error"]
-    if problems:
-        raise ValidationError([*problems, f"{ds.root}: not a valid dataset (see 'lsi validate {ds.root}')"])
+    problems = [f.message for f in found if f.level == "error"]
+    if not problems and not ds.frames.num_rows:
+        problems.append("frames.parquet: no frames")
+    if problems:  # one line: the first problem, and where to see them all
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise LsiError(f"{ds.root}: not a valid dataset: {problems[0]}{more}; 'lsi validate {ds.root}' lists "
+                       "every problem")
     log.info("read %s: %d frames (checked)", ds.root, ds.frames.num_rows)
     return ds
 
@@ -45,7 +49,10 @@ def open_split(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any]]:
     problems = check_split_table(table, ds.frames)
     if problems:
         raise ValidationError([f"{where}: {p}" for p in problems])
-    made_for = (info.get("dataset") or {}).get("frames_sha256") if isinstance(info, dict) else None
+    if not isinstance(info, dict) or info.get("name") != name:
+        raise LsiError(f"{where}: not a split lsi wrote (no lsi_split metadata naming it {name!r}); make it with "
+                       f"'lsi split {ds.root} --name {name} ...'")
+    made_for = (info.get("dataset") or {}).get("frames_sha256")
     if made_for is not None and made_for != file_sha256(Path(ds.root, FRAMES)):
         raise LsiError(f"{where}: made for another frames.parquet than the one in {ds.root} (converted again "
                        f"since?); make the split again with 'lsi split {ds.root} --name {name} ...'")

@@ -103,6 +103,7 @@ def check_frames(frames: pa.Table) -> list[Finding]:
         if bad.any():
             out.append(rows_finding("error", f"bad-{name}", f"{name} not finite or outside [{lo}, {hi}]", bad,
                                     ids))
+    out += _name_findings(frames, ids)
     for name in ("image_path", "depth_path"):
         vals = frames.column(name).to_numpy(zero_copy_only=False)
         bad = np.array([v is not None and path_escapes(v) for v in vals], dtype=bool) if len(vals) else vals
@@ -114,6 +115,31 @@ def check_frames(frames: pa.Table) -> list[Finding]:
         bad = ~np.isnan(v) & (v <= 0)
         if bad.any():
             out.append(rows_finding("error", f"bad-{name}", f"non-positive image {name}", bad, ids))
+    return out
+
+
+# Names that become parts of paths and ids in every export: one safe component each (sequence may be '' for a
+# single-camera source); ids are '/'-joined components, none of them '..' or empty. No control characters.
+_COMPONENT = r"[^/\\\x00-\x1f]{1,200}"
+_NAME_RULES = {"scene": _COMPONENT, "camera_id": _COMPONENT, "sequence": f"(?:{_COMPONENT})?",
+               "image_id": f"{_COMPONENT}(?:/{_COMPONENT})*", "location_id": f"{_COMPONENT}(?:/{_COMPONENT})*"}
+
+
+def _name_findings(frames: pa.Table, ids: np.ndarray) -> list[Finding]:
+    out = []
+    for name, rule in _NAME_RULES.items():
+        col = frames.column(name)
+        ok = pc.match_substring_regex(col, f"^{rule}$")
+        dots = pc.match_substring_regex(col, r"(^|/)\.\.?(/|$)")
+        bad = pc.or_(pc.invert(ok), dots).to_numpy(zero_copy_only=False)
+        if bad.any():
+            out.append(rows_finding("error", f"bad-{name.replace('_', '-')}", f"{name} that is not a safe name "
+                                    "(empty, '..', '/' at an end, control characters or over 200 bytes)", bad, ids))
+    src = frames.column("source_split")
+    odd = pc.and_kleene(pc.invert(pc.is_in(src, value_set=pa.array(list(SPLIT_NAMES)))), pc.is_valid(src))
+    if pc.any(odd).as_py():
+        out.append(rows_finding("error", "bad-source-split", f"source_split other than {', '.join(SPLIT_NAMES)}",
+                                odd.to_numpy(zero_copy_only=False).astype(bool), ids))
     return out
 
 

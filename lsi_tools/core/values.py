@@ -69,9 +69,9 @@ def safe_name(text: str) -> str:
     with '.', at most 200 bytes."""
     if not isinstance(text, str) or not text.strip():
         raise argparse.ArgumentTypeError("expected a non-empty name")
-    if any(c in text for c in "/\\\x00") or text.startswith(".") or any(ord(c) < 32 for c in text):
+    if any(c in text for c in "/\\\x00") or text.startswith((".", "-")) or any(ord(c) < 32 for c in text):
         raise argparse.ArgumentTypeError(f"expected a name without '/', '\\', control characters or a leading "
-                                         f"'.', got {text!r}")
+                                         f"'.' or '-', got {text!r}")
     if len(text.encode("utf-8")) > MAX_NAME_BYTES:
         raise argparse.ArgumentTypeError(f"expected a name of at most {MAX_NAME_BYTES} bytes, got "
                                          f"{len(text.encode('utf-8'))}")

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from lsi_tools.core.errors import LsiError, SourceLayoutError
+from lsi_tools.core.errors import LsiError, SourceLayoutError, UsageError
 from lsi_tools.core.geo import Georef, crs_kind, crs_to_lonlat
 from lsi_tools.core.geometry import Sim3, compose, elevation_deg, upright_quarter_turns
 from lsi_tools.core.rig_recovery import recover_rig
@@ -144,6 +144,10 @@ class NavvisIndoor:
         cams = np.array(poses.cameras)
         image_ids = [f"{scan}/{i}" for i in poses.ids]
         if self.ceiling_cameras:
+            unknown = sorted(set(self.ceiling_cameras) - set(cams.tolist()))
+            if unknown:
+                raise UsageError(f"--ceiling-camera {unknown[0]}: scan {scan} has no such camera "
+                                 f"(it has {', '.join(sorted(set(cams.tolist())))})")
             ceiling = np.isin(cams, list(self.ceiling_cameras))
         else:
             ceiling = elevation_deg(q) > self.ceiling_elevation_deg

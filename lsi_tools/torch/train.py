@@ -217,7 +217,11 @@ def save_model(path: str | Path, result: TrainResult, overwrite: bool = False) -
     if path.exists() and not overwrite:
         raise OutputExistsError(path)
     with atomic_file(path, overwrite=overwrite, lock=True) as tmp:
-        torch.save({"meta": result.meta, "state_dict": result.model.state_dict()}, tmp)
+        try:
+            torch.save({"meta": result.meta, "state_dict": result.model.state_dict()}, tmp)
+        except RuntimeError as e:  # torch reports a short write (disk full) as RuntimeError, not OSError
+            why = " ".join(str(e).split())[:120]
+            raise LsiError(f"{path}: could not write the model ({why}); is the disk full?") from None
     return path
 
 

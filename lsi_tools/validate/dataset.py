@@ -98,6 +98,8 @@ def validate_dataset(root: str | Path, split: str | None = None) -> Report:
     ds = read_dataset(root)
     report = Report(str(root), split=split)
     report.findings += check_manifest(ds.manifest)
+    if any(f.code in ("manifest-type", "manifest-value") for f in report.findings):
+        return report  # the overview and the checks below read these keys
     report.findings += check_frames(ds.frames)
     if any(f.code in ("missing-column", "column-type") for f in report.findings):
         return report  # nothing below can trust the columns

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.errors import SourceLayoutError, UsageError
 from lsi_tools.core.geometry import invert, quat_normalize
 from lsi_tools.ingest.readers.text_table import read_table, row_line
 from lsi_tools.ingest.readers.trajectory_header import FORMATS, WITH_DEVICE, Layout, trajectory_layout
@@ -129,6 +129,9 @@ def read_trajectory(path: Path, fmt: str = "auto", device: str | None = None, un
     q = np.stack([c["qw"], c["qx"], c["qy"], c["qz"]], 1)
     xyz = np.stack([c["x"], c["y"], c["z"]], 1)
     if layout.format not in WITH_DEVICE:
+        if device is not None:  # a device id only selects rows of kapture/LaMAR files: do not ignore it
+            raise UsageError(f"--device {device!r}: {path} is a {layout.format} trajectory of one device; "
+                             "--device is for kapture and LaMAR trajectories")
         q, xyz = _checked(path, data, c["t"], q, xyz)
         return Trajectory(c["t"], q, xyz, path, layout.format)
     dev = c["device"]
