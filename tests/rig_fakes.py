@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from kit import jpeg_bytes
 
 S = 0.5 ** 0.5  # cos(45 deg) = sin(45 deg)
 
@@ -45,7 +46,7 @@ def write_image_list(path: Path, rows: list[tuple[float, str, str]], make_files:
         for _, _, p in rows:
             f = path.parent / p
             f.parent.mkdir(parents=True, exist_ok=True)
-            f.write_bytes(b"not really a jpeg")
+            f.write_bytes(jpeg_bytes(640, 480))  # a header of the fake cameras' size (io reads it)
     return path
 
 

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from kit import Result, assert_refused
+from kit import Result, assert_refused, jpeg_bytes
 from rig_fakes import S, camera, two_sample_capture, write_image_list, write_lsi_rig, write_tum
 
 from lsi_tools.cli import main
@@ -138,7 +138,19 @@ def test_images_linked_when_present(tmp_path):
     assert convert(paths, tmp_path / "out", "--image-mode", "copy") == 0
     ds = read_dataset(tmp_path / "out")
     assert column_array(ds.frames, "image_path").tolist() == ["images/trolley/cam0/a.jpg", None]
-    assert (tmp_path / "out" / "images" / "trolley" / "cam0" / "a.jpg").read_bytes() == b"not really a jpeg"
+    assert (tmp_path / "out" / "images" / "trolley" / "cam0" / "a.jpg").read_bytes() == jpeg_bytes(640, 480)
+
+
+def test_an_image_that_is_not_what_the_calibration_says_is_refused(tmp_path, capsys):
+    src = tmp_path / "src"
+    paths = two_sample_capture(src, [camera("cam0")], [])
+    write_image_list(paths["images"], [(0.0, "cam0", "cam0/a.jpg"), (0.5, "cam0", "cam0/b.jpg")], make_files=True)
+    (src / "cam0" / "b.jpg").write_bytes(jpeg_bytes(320, 240))
+    _expect_error(capsys, convert(paths, tmp_path / "out", "--image-mode", "copy"), "b.jpg", "640x480", "320x240")
+    assert not (tmp_path / "out").exists()
+    (src / "cam0" / "b.jpg").write_bytes(b"not an image")
+    _expect_error(capsys, convert(paths, tmp_path / "out", "--image-mode", "link"), "b.jpg", "readable JPEG or PNG")
+    assert convert(paths, tmp_path / "out", "--image-mode", "none") == 0  # nothing is read or linked
 
 
 def test_location_groups_follow_trajectory_time(tmp_path):

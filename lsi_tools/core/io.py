@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 from lsi_tools.core.atomic import atomic_dir, atomic_file
 from lsi_tools.core.checks import check_frames, check_manifest, check_split_table
 from lsi_tools.core.errors import LsiError, OutputExistsError, SourceLayoutError, UsageError, ValidationError
+from lsi_tools.core.imagesize import image_size
 from lsi_tools.core.intrinsics import check_intrinsics
 from lsi_tools.core.schema import POSE_CONVENTION, SCHEMA_VERSION, frame_schema, split_schema
 from lsi_tools.core.values import safe_name
@@ -71,6 +72,27 @@ class ImageTransfer:
     mode: str = "link"
     extra_sources: Sequence[Path | str] = ()
     extra_dests: Sequence[str] = ()
+    verify: Sequence[bool] = ()  # per image: read its header before writing (sizes not taken from it yet)
+
+
+def _check_headers(frames: pa.Table, images: ImageTransfer) -> None:
+    """Images whose size the converter took from a calibration, not the file: the header must be readable and
+    say the same size (what lsi validate would otherwise find after the dataset was written)."""
+    todo = [k for k, v in enumerate(images.verify) if v]
+    if not todo:
+        return
+    cols = {c: frames.column(c).to_pylist() for c in ("image_path", "width", "height")}
+    size_of = {p: (w, h) for p, w, h in zip(cols["image_path"], cols["width"], cols["height"], strict=True) if p}
+    for k in todo:
+        src, rel = images.sources[k], images.dests[k]
+        try:
+            got = image_size(src)
+        except SourceLayoutError as e:
+            raise SourceLayoutError(src, None, "a readable JPEG or PNG image", e.found or e.expected) from None
+        want = size_of.get(rel, (None, None))
+        if None not in want and got != want:
+            raise SourceLayoutError(src, None, f"an image of {want[0]}x{want[1]} (the size the source's "
+                                    "calibration gives)", f"{got[0]}x{got[1]}")
 
 
 def command_line() -> str:
@@ -136,6 +158,8 @@ def write_dataset(out: str | Path, frames: pa.Table, manifest: dict[str, Any], *
         problems.insert(0, "the source gave no frames at all (an empty dataset is of no use: nothing written)")
     if problems:  # the table is not written yet: say so, so "row N" is not looked for in a file
         raise ValidationError([p.replace("frames.parquet:", "converted frames (not written):", 1) for p in problems])
+    if images is not None and images.mode != "none":
+        _check_headers(frames, images)
     with atomic_dir(out, overwrite) as tmp:
         if images is not None:
             _transfer_images(tmp, images)

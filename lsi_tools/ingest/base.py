@@ -33,6 +33,7 @@ class FrameChunk:
     columns: dict[str, Any]
     image_sources: Sequence[Path | str | None] | None = None
     depth_sources: Sequence[Path | str | None] | None = None  # -> columns['depth_path'], transferred alike
+    headers_read: bool = False  # sizes came from the images' own headers (io then need not read them again)
 
 
 class Converter(Protocol):
@@ -80,11 +81,13 @@ def run_conversion(conv: Converter, out: str | Path, *, images: str = "link", ov
     tables: list[pa.Table] = []
     sources: list[Path | str | None] = []
     depth: list[Path | str | None] = []
+    verify: list[bool] = []
     for chunk in conv.frames():
         t = build_frames(chunk.columns)
         tables.append(t)
         sources.extend(chunk.image_sources if chunk.image_sources is not None else [None] * t.num_rows)
         depth.extend(chunk.depth_sources if chunk.depth_sources is not None else [None] * t.num_rows)
+        verify.extend([not chunk.headers_read] * t.num_rows)
         if on_chunk is not None:
             on_chunk(t.num_rows)
     frames = pa.concat_tables(tables) if tables else build_frames({}, 0)
@@ -99,5 +102,6 @@ def run_conversion(conv: Converter, out: str | Path, *, images: str = "link", ov
         dests = frames.column("image_path").to_pylist()
         ddests = frames.column("depth_path").to_pylist()
         transfer = ImageTransfer([sources[i] for i in have], [dests[i] for i in have], images,  # type: ignore[misc]
-                                 [depth[i] for i in have_depth], [ddests[i] for i in have_depth])  # type: ignore[misc]
+                                 [depth[i] for i in have_depth], [ddests[i] for i in have_depth],  # type: ignore[misc]
+                                 [verify[i] for i in have])
     return write_dataset(out, frames, manifest, overwrite=overwrite, images=transfer, command=command)

@@ -195,7 +195,7 @@ class Cambridge:
         if missing:
             self._state["notes"].append(f"{scene}: {missing} of {n} images missing (poses kept)")
         self._state["scenes"].append(scene)
-        return FrameChunk(cols, sources)
+        return FrameChunk(cols, sources, headers_read=True)
 
     def _add_intrinsics(self, cols: dict[str, Any], scene: str, stems: list[str], sizes: list[tuple[Any, Any]],
                         nvm: dict[str, tuple[float, float]]) -> None:

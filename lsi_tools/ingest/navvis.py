@@ -183,7 +183,7 @@ class NavvisIndoor:
             cols["width"], cols["height"] = image_sizes(sources)
             if not exists.all():
                 self._state["notes"].append(f"{scan}: {n - int(exists.sum())} of {n} images missing in {img_dir}")
-        return FrameChunk(cols, sources)
+        return FrameChunk(cols, sources, headers_read=True)
 
     def _record_rig(self, scan: str, rig: Any, cams: np.ndarray, ceiling: np.ndarray, turns: np.ndarray,
                     root_from_scan: tuple[np.ndarray, np.ndarray]) -> None:

@@ -74,7 +74,7 @@ class NvmModel:
             "camera_model": ["SIMPLE_RADIAL" if s else None for s in sized], "params": params,
             "width": widths, "height": heights,
             "image_path": [f"images/{r}" if e else None for r, e in zip(rel.tolist(), exists, strict=True)],
-        }, sources)
+        }, sources, headers_read=True)
 
     def manifest(self) -> dict[str, Any]:
         s = self._state

@@ -81,7 +81,7 @@ class PoseCsv:
                                         sequence=cols.get("sequence"))
         if "split" in cols:
             columns["source_split"] = cols["split"]
-        yield FrameChunk(columns, images.sources)
+        yield FrameChunk(columns, images.sources, headers_read=True)
 
     def manifest(self) -> dict[str, Any]:
         s = self._state

@@ -25,6 +25,8 @@ def check_cameras(frames: pa.Table, per_image_intrinsics: bool = False) -> list[
         checks.append((["params"], "warning", "intrinsics params"))
     for cols, level, what in checks:
         t = frames.select(keys + cols)
+        if "width" in cols:  # an image the source lacks has no size: not a second camera
+            t = t.filter(pc.and_(pc.is_valid(t.column("width")), pc.is_valid(t.column("height"))))
         if "params" in cols:  # lists cannot be grouped on: group on their text form
             t = t.set_column(2, "params", pa.array([str(v) for v in t.column("params").to_pylist()]))
         distinct = t.group_by(keys + cols).aggregate([]).group_by(keys).aggregate([([], "count_all")])

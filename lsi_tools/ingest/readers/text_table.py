@@ -103,9 +103,16 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
     return cols
 
 
+def _float(text: str) -> float:
+    """A float as the fast path reads one: Python's own float() also takes '1_0' (as 10), which no format means."""
+    if "_" in text:
+        raise ValueError(text)
+    return float(text)
+
+
 def _slow_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra_ok: bool) -> list[np.ndarray]:
     """Line-by-line reader: the reference behaviour, with the exact line of the first bad row."""
-    conv: dict[str, Callable[[str], object]] = {"f": float, "i": _int64, "s": str, "r": str, "t": _seconds_to_ns,
+    conv: dict[str, Callable[[str], object]] = {"f": _float, "i": _int64, "s": str, "r": str, "t": _seconds_to_ns,
                                                 "x": str}
     read = [j for j, k in enumerate(kinds) if k != "x"]
     rows: list[list[object]] = []
