@@ -118,23 +118,41 @@ def check_frames(frames: pa.Table) -> list[Finding]:
     return out
 
 
-# Names that become parts of paths and ids in every export: one safe component each (sequence may be '' for a
-# single-camera source); ids are '/'-joined components, none of them '..' or empty. No control characters.
-_COMPONENT = r"[^/\\\x00-\x1f]{1,200}"
-_NAME_RULES = {"scene": _COMPONENT, "camera_id": _COMPONENT, "sequence": f"(?:{_COMPONENT})?",
-               "image_id": f"{_COMPONENT}(?:/{_COMPONENT})*", "location_id": f"{_COMPONENT}(?:/{_COMPONENT})*"}
+# Names that become parts of paths and ids in every export. scene, camera_id and sequence are one path
+# component each (sequence may be '' for a single-camera source); image_id and location_id are '/'-joined
+# components. None may be '.' or '..', be empty (but sequence), hold a control character or a backslash.
+# Simple regexes only: a bounded repetition such as {1,200} makes RE2 build a large automaton, slow on 1M ids.
+_BAD_CHARS = r"[\x00-\x1f\\]"
+_BAD_PARTS = r"(^|/)\.\.?(/|$)|^/|/$|//"
+MAX_NAME_BYTES = 200
+MAX_ID_BYTES = 4000
+
+
+def _bad_names(col: pa.ChunkedArray, component: bool, may_be_empty: bool) -> np.ndarray:
+    enc = pc.dictionary_encode(col).combine_chunks() if component else None  # few distinct values: once each
+    vals = enc.dictionary if enc is not None else col.combine_chunks()
+    bad = pc.or_(pc.match_substring_regex(vals, _BAD_CHARS), pc.match_substring_regex(vals, _BAD_PARTS))
+    size = pc.binary_length(vals)
+    bad = pc.or_(bad, pc.greater(size, MAX_NAME_BYTES if component else MAX_ID_BYTES))
+    if component:
+        bad = pc.or_(bad, pc.match_substring(vals, "/"))
+    if not may_be_empty:
+        bad = pc.or_(bad, pc.equal(size, 0))
+    out = bad.to_numpy(zero_copy_only=False)
+    return out[enc.indices.to_numpy(zero_copy_only=False)] if enc is not None else out
 
 
 def _name_findings(frames: pa.Table, ids: np.ndarray) -> list[Finding]:
     out = []
-    for name, rule in _NAME_RULES.items():
-        col = frames.column(name)
-        ok = pc.match_substring_regex(col, f"^{rule}$")
-        dots = pc.match_substring_regex(col, r"(^|/)\.\.?(/|$)")
-        bad = pc.or_(pc.invert(ok), dots).to_numpy(zero_copy_only=False)
+    same = frames.column("location_id").equals(frames.column("image_id"))  # one image per location: check once
+    for name, component, empty in (("scene", True, False), ("camera_id", True, False), ("sequence", True, True),
+                                   ("image_id", False, False), ("location_id", False, False)):
+        if name == "location_id" and same:
+            continue
+        bad = _bad_names(frames.column(name), component, empty)
         if bad.any():
             out.append(rows_finding("error", f"bad-{name.replace('_', '-')}", f"{name} that is not a safe name "
-                                    "(empty, '..', '/' at an end, control characters or over 200 bytes)", bad, ids))
+                                    "(empty, '..', '/' at an end, control characters or too long)", bad, ids))
     src = frames.column("source_split")
     odd = pc.and_kleene(pc.invert(pc.is_in(src, value_set=pa.array(list(SPLIT_NAMES)))), pc.is_valid(src))
     if pc.any(odd).as_py():

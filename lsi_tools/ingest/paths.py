@@ -98,10 +98,10 @@ class SourceRoot:
                 files, links = [], {}
                 with os.scandir(real) as it:
                     for e in it:  # type flags come with the listing: no stat per entry
-                        if e.is_symlink():
-                            links[e.name] = e
-                        elif e.is_file():
+                        if e.is_file(follow_symlinks=False):
                             files.append(e.name)
+                        elif e.is_symlink():
+                            links[e.name] = e
                 self._listings[real] = _Listing(files, links)
             except (FileNotFoundError, NotADirectoryError):
                 self._listings[real] = None
