@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from lsi_tools.core.checked import open_split
+from lsi_tools.core.checks import path_escapes
 from lsi_tools.core.errors import LsiError
 from lsi_tools.core.io import Dataset
 from lsi_tools.core.schema import column_array
@@ -50,8 +51,7 @@ def source_names(ds: Dataset) -> list[str]:
 
 def safe_relative(name: str) -> str:
     """Image names become paths under DEST: never absolute, never climbing out."""
-    norm = os.path.normpath(name)
-    if os.path.isabs(name) or norm == ".." or norm.startswith(".." + os.sep):
+    if path_escapes(name):
         raise LsiError(f"cannot export: image name {name!r} would leave the export folder")
     return name
 

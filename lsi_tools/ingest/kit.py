@@ -26,7 +26,9 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.geometry import quat_canonical
 from lsi_tools.core.imagesize import image_size
+from lsi_tools.core.io import file_sha256 as sha256_file  # one streamed file hash for io and converters
 from lsi_tools.ingest.paths import Locate, SourceRoot
 
 __all__ = ["Images", "Locate", "QuatNorms", "SourceRoot", "base_manifest", "expect_first_line", "find_images",
@@ -34,15 +36,6 @@ __all__ = ["Images", "Locate", "QuatNorms", "SourceRoot", "base_manifest", "expe
            "unit_quaternions"]
 
 ROUNDING = 1e-9  # |norm - 1| below this is float rounding, not worth a word
-
-
-def sha256_file(path: str | Path) -> str:
-    """Hex SHA-256 of a file, read in 4 MiB blocks (source files can be large)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 22), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def sha256_bytes(data: bytes) -> str:
@@ -147,8 +140,6 @@ def single_camera_columns(fmt: str, scene: str, images: Images, q_world_from_cam
     n = len(images.rel)
     rel = images.rel.tolist()
     ids = [f"{scene}/{r.rsplit('.', 1)[0] if '.' in r.rsplit('/', 1)[-1] else r}" for r in rel]
-    from lsi_tools.core.geometry import quat_canonical
-
     return {
         "image_id": ids, "location_id": ids, "dataset": [fmt] * n, "scene": [scene] * n,
         "sequence": list(sequence) if sequence is not None else [r.rpartition("/")[0] for r in rel],

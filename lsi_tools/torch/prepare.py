@@ -20,6 +20,7 @@ import numpy as np
 
 from lsi_tools.core.atomic import atomic_file
 from lsi_tools.core.checked import open_dataset
+from lsi_tools.core.checks import path_escapes
 from lsi_tools.core.errors import LsiError, SourceLayoutError
 from lsi_tools.core.io import FRAMES
 
@@ -43,7 +44,7 @@ def relative_inside(rel: str, where: Path, image_id: str) -> str:
     the folder by design; only the *name* in frames.parquet must stay inside.
     """
     norm = os.path.normpath(rel)
-    if os.path.isabs(norm) or norm == ".." or norm.startswith(".." + os.sep):
+    if path_escapes(rel):
         raise SourceLayoutError(where, image_id, "an image_path inside the dataset folder", repr(rel))
     return norm
 
