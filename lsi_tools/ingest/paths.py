@@ -46,6 +46,7 @@ class SourceRoot:
         self.real = os.path.realpath(self.root)
         self._folders: dict[str, str] = {}          # folder relative to root -> its real path
         self._listings: dict[str, _Listing | None] = {}
+        self._keys: dict[str, pa.Array] = {}            # folder -> its files as find() matches them
 
     def _inside(self, real: str) -> bool:
         return real == self.real or real.startswith(self.real.rstrip(os.sep) + os.sep)
@@ -95,13 +96,11 @@ class SourceRoot:
     def _listing(self, real: str) -> _Listing | None:
         if real not in self._listings:
             try:
-                files, links = [], {}
                 with os.scandir(real) as it:
-                    for e in it:  # type flags come with the listing: no stat per entry
-                        if e.is_file(follow_symlinks=False):
-                            files.append(e.name)
-                        elif e.is_symlink():
-                            links[e.name] = e
+                    entries = list(it)  # type flags come with the listing: no stat per entry
+                files = [e.name for e in entries if e.is_file(follow_symlinks=False)]
+                links = ({e.name: e for e in entries if e.is_symlink()}
+                         if any(map(os.DirEntry.is_symlink, entries)) else {})
                 self._listings[real] = _Listing(files, links)
             except (FileNotFoundError, NotADirectoryError):
                 self._listings[real] = None
@@ -127,7 +126,11 @@ class SourceRoot:
         for d, i in zip(uniq.to_pylist(), first.tolist(), strict=True):
             listing = self._listing(self._folder_real(d, int(i), str(rels[i]), locate))
             if listing is not None:
-                files.append(pc.binary_join_element_wise(d + "/", pa.array(listing.files, pa.string()), ""))
+                keys = self._keys.get(d)
+                if keys is None:  # the folder's files as './folder/name', made once per folder
+                    keys = pc.binary_join_element_wise(d + "/", pa.array(listing.files, pa.string()), "")
+                    self._keys[d] = keys
+                files.append(keys)
                 links += [(d + "/" + name, e) for name, e in listing.links.items()]
         keys = pa.concat_arrays(files) if files else pa.array([], pa.string())
         exists = pc.is_in(rel_a, value_set=keys).to_numpy(zero_copy_only=False)

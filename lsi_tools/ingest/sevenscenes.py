@@ -192,7 +192,7 @@ class SevenScenes:
         sroot = SourceRoot(sdir)
         for seq in seqs:
             names = sroot.names(seq)
-            poses = sorted(n for n in names if n.endswith(POSE_SUFFIX))
+            poses = sorted([n for n in names if n.endswith(POSE_SUFFIX)])
             if not poses:
                 raise SourceLayoutError(sdir / seq, None, "frame-XXXXXX.pose.txt files", "none")
             _refuse_colour_without_pose(sdir / seq, names, poses)
@@ -236,8 +236,8 @@ class SevenScenes:
         ids = [f"{scene}/{r}" for r in rel]
         color = np.array([r + ".color.png" for r in rel], dtype=object)
         depth = np.array([r + ".depth.png" for r in rel], dtype=object)
-        have_color = sroot.find(color, lambda i: (pose_paths[i], None))
-        have_depth = sroot.find(depth, lambda i: (pose_paths[i], None))
+        have = sroot.find(np.concatenate([color, depth]), lambda i: (pose_paths[i % n], None))  # one pass
+        have_color, have_depth = have[:n], have[n:]
         # Plain strings, not Path objects: 43,000 Path constructions cost more than parsing the poses, and
         # io only hands each source to os/shutil functions that take either.
         sources = sroot.sources(color, have_color)
