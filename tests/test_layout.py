@@ -21,8 +21,9 @@ ALLOWED = {
     "synth": {"core"},
     "validate": {"core", "split"},
     "export": {"core", "split"},
-    "torch": {"core", "split", "validate"},
-    "cli": {"core", "ingest", "split", "synth", "validate", "export", "torch", "root"},
+    "localize": {"core", "split", "export"},
+    "torch": {"core", "split", "validate", "localize"},
+    "cli": {"core", "ingest", "split", "synth", "validate", "export", "torch", "localize", "root"},
     "root": {"core"},
 }
 FACADES = {"lsi_tools.io", "lsi_tools.schema", "lsi_tools.errors"}
