@@ -185,12 +185,32 @@ def match(a: np.ndarray, b: np.ndarray, max_ratio: float = 0.8) -> np.ndarray:
 
 
 def match_many(a: np.ndarray, bs: Sequence[np.ndarray], max_ratio: float = 0.8) -> list[np.ndarray]:
-    """``match(a, b)`` for each b, with one matrix product for all (small products waste BLAS threads)."""
-    if not len(bs):
-        return []
-    sim = a @ np.concatenate(bs).T
-    edges = np.concatenate([[0], np.cumsum([len(b) for b in bs])])
-    return [_match_block(sim[:, edges[k]:edges[k + 1]], max_ratio) for k in range(len(bs))]
+    """``match(a, b)`` for each b, the same matches, vectorised: the b's are padded with zero vectors to one
+    length and compared with one matrix product. A padding vector has similarity 0 to everything, at most that
+    of any real keypoint (SIFT descriptors are non-negative), so it is never a match; as a second best it can
+    only make the ratio test stricter, and only for an image whose real keypoints are all orthogonal to a."""
+    k = len(bs)
+    if not k or len(a) < 2:
+        return [np.zeros((0, 2), dtype=np.int64) for _ in bs]
+    n, width = len(a), max(len(b) for b in bs)
+    pad = np.zeros((k, max(width, 2), a.shape[1]), dtype=np.float32)
+    for j, b in enumerate(bs):
+        pad[j, :len(b)] = b
+    width = pad.shape[1]
+    sim = (a @ pad.reshape(k * width, -1).T).reshape(n, k, width)
+    best_b = np.argmax(sim, axis=2)  # (n, k)
+    rows, blocks = np.arange(n)[:, None], np.arange(k)[None, :]
+    top1 = sim[rows, blocks, best_b]
+    sim[rows, blocks, best_b] = -np.inf
+    top2 = sim.max(axis=2)
+    sim[rows, blocks, best_b] = top1
+    best_a = np.argmax(sim, axis=0)  # (k, width): best row of a for each keypoint of each b
+    d1 = np.sqrt(np.maximum(2.0 - 2.0 * top1, 0.0))
+    d2 = np.sqrt(np.maximum(2.0 - 2.0 * top2, 0.0))
+    ok = (best_a[blocks, best_b] == rows) & (d1 < max_ratio * d2)
+    sizes = np.array([len(b) for b in bs])
+    ok &= (sizes[None, :] >= 2) & (best_b < sizes[None, :])
+    return [np.stack([np.flatnonzero(ok[:, j]), best_b[ok[:, j], j]], axis=1).astype(np.int64) for j in range(k)]
 
 
 def bow_vectors(feats: Features, images: np.ndarray, vocab_images: np.ndarray, words: int = 128,

@@ -265,7 +265,7 @@ def _run(pycolmap: Any, root: Path, split_name: str, work: Path, train_pairs_per
     if sift_opts["extractor"] == "auto":
         sift_opts["extractor"] = "opencv" if importlib.util.find_spec("cv2") is not None else "colmap"
     extractor = str(sift_opts["extractor"])
-    feats, fresh = extract(root, names, work / "sift-cache.npz", **sift_opts)
+    feats, fresh = extract(root, names, work / f"sift-{extractor}.npz", **sift_opts)
     lap("extract")
     n_tr = len(rows_tr)
     q_wc, t_wc = pose_arrays(frames.take(pa.array(rows_tr)))  # training poses only
