@@ -212,10 +212,15 @@ def structure_baseline(root: str | Path, split_name: str, work_dir: str | Path, 
 
     ``query_global`` (n_test, D) and ``train_global`` (n_train, D), rows in frame-table order of the test and
     train rows, are the caller's global features for retrieval (both or neither). ``intrinsics`` maps a
-    camera_id to (model, width, height, params) for rows whose frame table has none. Returns per test row
-    (``rows_te``, frame-table order): ``q`` (N, 4) world_from_cam wxyz and ``t`` (N, 3) (NaN where not
-    localised), ``ok``, ``n_inliers``, ``n_matches`` (2D-3D); the model's ``points_xyz`` (P, 3) float64 and
-    ``points_rgb`` (P, 3) uint8; ``counts`` and ``seconds`` per stage.
+    camera_id to (model, width, height, params) for rows whose frame table has none. ``sift`` overrides
+    ``features.SIFT_DEFAULTS``; its ``extractor`` "auto" is OpenCV's SIFT where cv2 is installed (3x cheaper,
+    the same accuracy on the demo), else pycolmap's.
+
+    Returns ``rows_train`` / ``rows_test`` (sorted frame-table rows, as ``torch.dataset.select_split``) and
+    per test row: ``q`` (N, 4) world_from_cam wxyz (w >= 0) and ``t`` (N, 3), NaN where not localised,
+    ``ok``, ``n_inliers``, ``n_matches`` (2D-3D candidates); the model's ``points_xyz`` (P, 3) float64 and
+    ``points_rgb`` (P, 3) uint8; ``extractor`` used; ``counts``; ``seconds`` and ``cpu_seconds`` per stage.
+    A dataset without intrinsics or without images raises LsiError naming which.
     """
     try:
         import pycolmap
