@@ -57,6 +57,8 @@ def require_extras(args: argparse.Namespace) -> None:
     needs = list(EXTRAS.get(args.command, []))
     if args.command == "validate" and getattr(args, "html", None) is not None:
         needs.append(("matplotlib", "report"))
+    if args.command == "prepare" and getattr(args, "engine", "local") == "ray":
+        needs.append(("ray", "ray"))
     for module, extra in needs:
         if importlib.util.find_spec(module) is None:
             raise MissingExtraError(module, extra)

@@ -1,8 +1,10 @@
-"""``lsi prepare OUT [--size 256] [--workers N]``: cache upright, downscaled images for training."""
+"""``lsi prepare OUT [--size 256] [--workers N] [--undistort] [--engine local|ray] [--ray-address A]``: cache
+upright, downscaled (optionally undistorted) images for training."""
 
 from __future__ import annotations
 
 import argparse
+import logging
 from pathlib import Path
 
 from lsi_tools.cli._console import out, progress
@@ -16,18 +18,34 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "Files already there are kept, so an interrupted run resumes. Needs the [torch] extra.")
     p.add_argument("out", metavar="OUT", type=Path, help="dataset folder")
     p.add_argument("--size", type=int_in(4, 8192), default=256, help="shorter side of the cached images (default 256)")
-    p.add_argument("--workers", type=int_in(1, 256), default=None, help="parallel decoders (default: all cores)")
+    p.add_argument("--workers", type=int_in(1, 256), default=None,
+                   help="parallel decoders (default: all cores); with --engine ray, the CPUs of the Ray it starts")
+    p.add_argument("--undistort", action="store_true",
+                   help="resample to an ideal pinhole camera first (OPENCV, FULL_OPENCV, OPENCV_FISHEYE, "
+                   "SIMPLE_RADIAL, RADIAL; same size, same fx fy cx cy); writes OUT/cache/images-SIZE-undistorted/ "
+                   "with intrinsics.parquet")
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: threads on this machine (default); ray: Ray Data tasks (the [ray] extra)")
+    p.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="with --engine ray: the cluster to join (default: RAY_ADDRESS, else a local Ray for the run)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from lsi_tools.core.checked import open_dataset
+    from lsi_tools.core.errors import UsageError
     from lsi_tools.torch.prepare import prepare
 
-    n = open_dataset(args.out).frames.num_rows
+    if args.ray_address is not None and args.engine != "ray":
+        raise UsageError("--ray-address needs --engine ray")
+    if args.engine == "ray" and not args.verbose:
+        logging.getLogger("ray").setLevel(logging.ERROR)  # Ray Data logs each execution at INFO
+    frames = open_dataset(args.out).frames
+    n = frames.num_rows - frames.column("image_path").null_count
     with progress(args, "caching images", total=n) as tick:
-        res = prepare(args.out, args.size, args.workers, on_done=tick)
+        res = prepare(args.out, args.size, args.workers, on_done=tick, undistort=args.undistort,
+                      engine=args.engine, ray_address=args.ray_address)
     if not args.quiet:
         out.print(f"wrote {res.written} image(s) to {res.directory} ({res.skipped} already there, "
                   f"{res.total} in all)")

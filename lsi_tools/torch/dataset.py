@@ -8,6 +8,8 @@ tensor; ``target`` is a dict (what ``target_transform`` makes of it):
 - ``K``: (3, 3) float64 pinhole matrix of the *stored* image at full resolution, NaN when the dataset has
   no intrinsics; ``has_K`` says which. (The upright rotation and the transforms change pixels only: the
   pose is always that of the stored camera, so predictions compare directly with frames.parquet.)
+  With ``undistorted=True``: the PINHOLE matrix of the undistorted image (same size and orientation as the
+  stored one) that ``lsi prepare --undistort`` recorded.
 - ``image_id`` (str) and ``index`` (int, the item's position in this dataset).
 
 Pose statistics (``stats``) always come from the split's ``train`` images, whichever part is loaded.
@@ -29,7 +31,7 @@ from lsi_tools.core.errors import LsiError
 from lsi_tools.core.io import FRAMES
 from lsi_tools.core.schema import pose_arrays
 from lsi_tools.torch.decode import read_rgb, resize_short, upright
-from lsi_tools.torch.prepare import cached_path, relative_inside
+from lsi_tools.torch.prepare import cached_intrinsics, cached_path, relative_inside
 
 # Camera models whose params start (f, cx, cy) and those that start (fx, fy, cx, cy), as COLMAP orders them.
 _ONE_FOCAL = {"SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE"}
@@ -84,13 +86,15 @@ class PoseDataset(torch.utils.data.Dataset):
     reduced scale that still covers it (None decodes full size). ``upright`` applies each frame's
     ``upright_quarter_turns``. ``use_cache`` reads ``lsi prepare``'s images when they exist for
     ``decode_size`` (already upright and at that size). ``ids`` restricts the items to those image ids.
+    ``undistorted`` reads only ``lsi prepare --undistort``'s cache for ``decode_size`` (an image missing
+    from it is an error) and hands out the pinhole intrinsics recorded there as ``K``.
     """
 
     def __init__(self, root: str | Path, split_name: str, split: str | Sequence[str] = "train",
                  transform: Callable[[torch.Tensor], Any] | None = None,
                  target_transform: Callable[[dict[str, Any]], Any] | None = None, *,
                  decode_size: int | None = 256, upright: bool = True, use_cache: bool = True,
-                 ids: Sequence[str] | None = None) -> None:
+                 ids: Sequence[str] | None = None, undistorted: bool = False) -> None:
         self.root = Path(root)
         ds = open_dataset(self.root)
         split_table, self.split_info = open_split(ds, split_name)
@@ -111,6 +115,12 @@ class PoseDataset(torch.utils.data.Dataset):
         self._init_rows(ds.frames.take(pa.array(rows, pa.int64())))
         self.transform, self.target_transform = transform, target_transform
         self.decode_size, self.upright, self.use_cache = decode_size, upright, use_cache
+        self.undistorted = undistorted
+        if undistorted:
+            if decode_size is None or not use_cache:
+                raise LsiError("undistorted=True reads the cache of 'lsi prepare --undistort': it needs a "
+                               "decode_size and use_cache=True")
+            self.K = cached_intrinsics(self.root, decode_size, self.image_ids)
 
     def _init_rows(self, frames: pa.Table) -> None:
         where = self.root / FRAMES
@@ -138,10 +148,13 @@ class PoseDataset(torch.utils.data.Dataset):
         """(H, W, 3) uint8 RGB, upright if requested, at least ``decode_size`` on the shorter side."""
         k = int(self.quarter_turns[index]) if self.upright else 0
         if self.use_cache and self.decode_size is not None:
-            cached = cached_path(self.root, self.decode_size, self.image_paths[index])
+            cached = cached_path(self.root, self.decode_size, self.image_paths[index], self.undistorted)
             if cached.is_file():
                 img = read_rgb(cached)  # stored upright: undo the turn if the caller wants stored pixels
                 return img if self.upright else upright(img, -int(self.quarter_turns[index]))
+            if self.undistorted:
+                raise LsiError(f"{cached}: not in the undistorted cache; run 'lsi prepare {self.root} "
+                               f"--size {self.decode_size} --undistort'")
         w, h = self.sizes[index]
         size = (int(w), int(h)) if w > 0 and h > 0 else None
         path = self.root / self.image_paths[index]
