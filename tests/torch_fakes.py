@@ -41,9 +41,11 @@ def write_rgb(path: Path, rgb: np.ndarray, quality: int = 95) -> None:
 
 def image_dataset(tmp: Path, labels: list[str], h: int = 48, w: int = 64, turns: int = 0,
                   spacing: float = 1.0, images: list[np.ndarray] | None = None, ext: str = ".png",
-                  intrinsics: bool = True, split_name: str = "s") -> Path:
+                  intrinsics: bool = True, split_name: str = "s",
+                  camera: tuple[str, list[float]] | None = None) -> Path:
     """One camera per location on a line along x (``spacing`` m apart), identity rotation, one image each
-    (stored ``h`` x ``w``; by default the position image, lossless PNG); split ``split_name`` = ``labels``."""
+    (stored ``h`` x ``w``; by default the position image, lossless PNG); split ``split_name`` = ``labels``.
+    ``camera`` = (COLMAP model, params) of every frame (default PINHOLE 50, 52, w/2, h/2)."""
     n = len(labels)
     src = tmp / "src"
     t = np.zeros((n, 3))
@@ -64,8 +66,9 @@ def image_dataset(tmp: Path, labels: list[str], h: int = 48, w: int = 64, turns:
         "upright_quarter_turns": [turns] * n,
     }
     if intrinsics:
-        cols["camera_model"] = ["PINHOLE"] * n
-        cols["params"] = [[50.0, 52.0, w / 2, h / 2]] * n
+        model, params = camera if camera is not None else ("PINHOLE", [50.0, 52.0, w / 2, h / 2])
+        cols["camera_model"] = [model] * n
+        cols["params"] = [list(params)] * n
     root = tmp / "ds"
     write_dataset(root, build_frames(cols), minimal_manifest(), images=ImageTransfer(sources, dests, "copy"))
     write_split(root, split_name, cols["image_id"], labels, {"params": {"mode": "hand", "min_gap_m": 0.0}})
