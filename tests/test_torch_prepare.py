@@ -63,3 +63,19 @@ def test_missing_torch_names_the_extra():
             "try:\n    import lsi_tools.torch\nexcept MissingExtraError as e:\n    print(e)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "lsi-tools[torch]" in out and "'torch'" in out
+
+
+def test_engine_ray_without_the_extra_stops_before_any_work(tmp_path, capsys, monkeypatch):
+    import sys
+
+    from lsi_tools.core.errors import MissingExtraError
+
+    root = image_dataset(tmp_path, ["train", "test"], h=20, w=20)
+    monkeypatch.setitem(sys.modules, "ray", None)             # as if the [ray] extra were not installed
+    with pytest.raises(MissingExtraError, match=r"pip install 'lsi-tools\[ray\]'"):
+        prepare(root, size=10, engine="ray")
+    assert main(["prepare", str(root), "--size", "10", "--engine", "ray"]) == 1
+    assert "pip install 'lsi-tools[ray]'" in capsys.readouterr().err
+    assert not (root / "cache").exists()
+    assert main(["prepare", str(root), "--ray-address", "auto"]) == 2   # the address needs --engine ray
+    assert "--engine ray" in capsys.readouterr().err

@@ -32,6 +32,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _quiet_ray() -> None:
+    """Ray Data gives its logger a console handler at INFO (a line per execution): raise it to ERROR, so the
+    console shows our progress and our one-line errors only (its log file under /tmp/ray keeps everything)."""
+    import ray.data  # noqa: F401  (configures the 'ray.data' logger on import)
+
+    for handler in logging.getLogger("ray.data").handlers:
+        if isinstance(handler, logging.StreamHandler):
+            handler.setLevel(logging.ERROR)
+
+
 def run(args: argparse.Namespace) -> int:
     from lsi_tools.core.checked import open_dataset
     from lsi_tools.core.errors import UsageError
@@ -40,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     if args.ray_address is not None and args.engine != "ray":
         raise UsageError("--ray-address needs --engine ray")
     if args.engine == "ray" and not args.verbose:
-        logging.getLogger("ray").setLevel(logging.ERROR)  # Ray Data logs each execution at INFO
+        _quiet_ray()
     frames = open_dataset(args.out).frames
     n = frames.num_rows - frames.column("image_path").null_count
     with progress(args, "caching images", total=n) as tick:

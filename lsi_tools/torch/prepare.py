@@ -121,7 +121,7 @@ def prepare(root: str | Path, size: int = 256, workers: int | None = None,
         from lsi_tools.torch.prepare_ray import prepare_with_ray
 
         del jobs  # the workers make their own from the rows Ray Data reads
-        written = prepare_with_ray(root, size, undistort, ray_address, workers, on_done)
+        written = prepare_with_ray(root, size, undistort, ray_address, workers, frames.num_rows, on_done)
     else:
         written = 0
         with ThreadPoolExecutor(n_workers) as pool:

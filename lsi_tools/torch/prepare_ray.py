@@ -86,8 +86,9 @@ def _work_batch(batch: pa.Table, root: str, size: int, undistort: bool) -> dict[
 
 
 def prepare_with_ray(root: Path, size: int, undistort: bool, address: str | None, workers: int | None,
-                     on_done: Callable[[int], None] | None = None) -> int:
-    """Run the per-image work of ``prepare`` on Ray; returns how many files were written."""
+                     n_rows: int, on_done: Callable[[int], None] | None = None) -> int:
+    """Run the per-image work of ``prepare`` on Ray (``n_rows``: rows of frames.parquet); returns how many
+    files were written."""
     from lsi_tools.torch.prepare_work import WORK_COLUMNS
 
     with ray_session(address, workers):
@@ -100,7 +101,7 @@ def prepare_with_ray(root: Path, size: int, undistort: bool, address: str | None
         ctx.print_on_execution_start = False
         table = ray.data.read_parquet(str(root / FRAMES)).select_columns(WORK_COLUMNS)
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        per_block = max(1, min(MAX_ROWS_PER_BLOCK, math.ceil(table.count() / (4 * cpus))))
+        per_block = max(1, min(MAX_ROWS_PER_BLOCK, math.ceil(n_rows / (4 * cpus))))
         work = table.repartition(target_num_rows_per_block=per_block).map_batches(
             _work_batch, fn_kwargs={"root": str(root), "size": size, "undistort": undistort},
             batch_size=None, batch_format="pyarrow")
