@@ -22,6 +22,7 @@ import math
 import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -102,9 +103,9 @@ def prepare_with_ray(root: Path, size: int, undistort: bool, address: str | None
         table = ray.data.read_parquet(str(root / FRAMES)).select_columns(WORK_COLUMNS)
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         per_block = max(1, min(MAX_ROWS_PER_BLOCK, math.ceil(n_rows / (4 * cpus))))
+        task = partial(_work_batch, root=str(root), size=size, undistort=undistort)
         work = table.repartition(target_num_rows_per_block=per_block).map_batches(
-            _work_batch, fn_kwargs={"root": str(root), "size": size, "undistort": undistort},
-            batch_size=None, batch_format="pyarrow")
+            task, batch_size=None, batch_format="pyarrow")
         written = 0
         for out in work.iter_batches(batch_size=None, batch_format="numpy"):
             for n, w, err, errno_, errfile in zip(out["images"], out["written"], out["error"], out["errno"],
