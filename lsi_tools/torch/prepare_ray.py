@@ -86,6 +86,21 @@ def _work_batch(batch: pa.Table, root: str, size: int, undistort: bool) -> dict[
             "errno": np.array([errno_]), "errfile": np.array([errfile])}
 
 
+def _collect(out: dict[str, np.ndarray], on_done: Callable[[int], None] | None) -> int:
+    """Count one result block; its first problem raised as the exception it was in the task."""
+    written = 0
+    for n, w, err, errno_, errfile in zip(out["images"], out["written"], out["error"], out["errno"],
+                                          out["errfile"], strict=True):
+        if err and errno_:
+            raise OSError(int(errno_), str(err), str(errfile) or None)
+        if err:
+            raise LsiError(str(err))
+        written += int(w)
+        if on_done is not None and n:
+            on_done(int(n))
+    return written
+
+
 def prepare_with_ray(root: Path, size: int, undistort: bool, address: str | None, workers: int | None,
                      n_rows: int, on_done: Callable[[int], None] | None = None) -> int:
     """Run the per-image work of ``prepare`` on Ray (``n_rows``: rows of frames.parquet); returns how many
@@ -107,16 +122,13 @@ def prepare_with_ray(root: Path, size: int, undistort: bool, address: str | None
         work = table.repartition(target_num_rows_per_block=per_block).map_batches(
             task, batch_size=None, batch_format="pyarrow")
         written = 0
-        for out in work.iter_batches(batch_size=None, batch_format="numpy"):
-            for n, w, err, errno_, errfile in zip(out["images"], out["written"], out["error"], out["errno"],
-                                                  out["errfile"], strict=True):
-                if err and errno_:
-                    raise OSError(int(errno_), str(err), str(errfile) or None)
-                if err:
-                    raise LsiError(str(err))
-                written += int(w)
-                if on_done is not None and n:
-                    on_done(int(n))
+        try:
+            for out in work.iter_batches(batch_size=None, batch_format="numpy"):
+                written += _collect(out, on_done)
+        except ray.exceptions.RayError as e:  # not bad data (that comes back as rows): Ray itself failed
+            lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+            raise LsiError(f"the Ray work failed: {lines[-1] if lines else type(e).__name__} (on a cluster, "
+                           "every node needs lsi-tools and the dataset folder at the same path)") from None
     return written
 
 
