@@ -34,9 +34,10 @@ def ideal_pattern(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return 230.0 * np.maximum(np.exp(-dx ** 2 / (2 * SIGMA ** 2)), np.exp(-dy ** 2 / (2 * SIGMA ** 2))) + 10.0
 
 
-def distort_opencv(x, y, k1, k2, p1, p2):
+def distort_opencv(x, y, k1, k2, p1, p2, k3=0.0, k4=0.0, k5=0.0, k6=0.0):
+    """OpenCV's pinhole model; with k3..k6 the rational one (FULL_OPENCV)."""
     r2 = x * x + y * y
-    radial = 1 + k1 * r2 + k2 * r2 * r2
+    radial = (1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3) / (1 + k4 * r2 + k5 * r2 ** 2 + k6 * r2 ** 3)
     return x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x), y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
 
 
@@ -75,6 +76,9 @@ CAMERAS = {
     "OPENCV_FISHEYE": ([F, F, CX, CY, 0.02, -0.01, 0.004, -0.001],
                        lambda x, y: undistort_fisheye(x, y, (0.02, -0.01, 0.004, -0.001))),
     "RADIAL": ([F, CX, CY, -0.2, 0.03], lambda x, y: undistort_opencv(x, y, (-0.2, 0.03, 0.0, 0.0))),
+    "SIMPLE_RADIAL": ([F, CX, CY, -0.1], lambda x, y: undistort_opencv(x, y, (-0.1, 0.0, 0.0, 0.0))),
+    "FULL_OPENCV": ([F, F, CX, CY, -0.2, 0.04, 0.001, 0.0005, 0.01, 0.05, 0.01, 0.002],
+                    lambda x, y: undistort_opencv(x, y, (-0.2, 0.04, 0.001, 0.0005, 0.01, 0.05, 0.01, 0.002))),
 }
 
 
@@ -125,6 +129,22 @@ def test_undistort_after_reduced_decode_keeps_the_geometry(tmp_path):
     out = cv2.imread(str(cached_path(root, H // 2, "images/00000.png", True)))
     assert out.shape == (H // 2, W // 2, 3)
     assert line_errors(out, scale=2.0).max() < 0.5
+
+
+def test_pinhole_table_per_model():
+    import pyarrow as pa
+
+    from lsi_tools.torch.prepare import pinhole_table
+
+    frames = pa.table({"image_id": ["a", "b", "c"], "image_path": ["a.png", None, "c.png"],
+                       "camera_model": ["SIMPLE_RADIAL", "PINHOLE", "OPENCV_FISHEYE"],
+                       "width": [64, 64, 80], "height": [48, 48, 60],
+                       "params": [[50.0, 32.0, 24.0, 0.1], [1.0, 2.0, 3.0, 4.0], [70, 71, 40, 30, 0.1, 0, 0, 0]]})
+    t = pinhole_table(frames)
+    assert t.column("image_id").to_pylist() == ["a", "c"]          # only frames with an image
+    assert t.column("params").to_pylist() == [[50.0, 50.0, 32.0, 24.0], [70.0, 71.0, 40.0, 30.0]]
+    assert t.column("camera_model").to_pylist() == ["PINHOLE", "PINHOLE"]
+    assert t.column("width").to_pylist() == [64, 80]
 
 
 def test_cache_records_pinhole_intrinsics_and_dataset_hands_them_out(tmp_path):

@@ -6,7 +6,8 @@ Ray Data reads frames.parquet (only ``prepare_work.WORK_COLUMNS``), cuts it into
 checks and the cache index stay with the caller (``prepare.prepare``), before and after the Ray work.
 
 Where Ray runs: ``address`` (``--ray-address``), else ``RAY_ADDRESS``, else a Ray started for this run on this
-machine (``num_cpus`` = ``workers`` or all cores, no dashboard) and shut down at the end; a Ray already
+machine (``num_cpus`` = ``workers`` or all cores, no dashboard; a new one, never a cluster that ``ray start``
+left running here) and shut down at the end; a Ray already
 initialised in this process is used as it is and left running. On a cluster every node must see the
 dataset folder at the same path (a shared file system) and have the same lsi-tools installed.
 
@@ -58,7 +59,7 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         if address:
             ray.init(address=address, **kwargs)
         else:
-            ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False, **kwargs)
+            ray.init(address="local", num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False, **kwargs)
     except (ConnectionError, RuntimeError, ValueError) as e:
         where = f"the Ray cluster at {address}" if address else "a local Ray"
         raise LsiError(f"could not start or join {where}: {' '.join(str(e).split())}") from None
