@@ -38,7 +38,8 @@ def main(argv: list[str] | None = None) -> dict:
     cfg = TrainConfig(model=ModelConfig(head=args.head), epochs=args.epochs, views=args.views)
     result = train_regressor(args.out, args.split, cfg)
     path = save_model(args.out / "models" / f"example-{args.split}-{args.head}.pt", result, overwrite=True)
-    metrics = evaluate(args.out, args.split, path)
+    # The image baselines beside the regressor; add "sift" for the structure-based one (the [colmap] extra).
+    metrics = evaluate(args.out, args.split, path, methods=("retrieval", "oracle", "mean"))
     for name, s in metrics["methods"].items():
         print(f"{name:<18} median {s['median_position_m']:.3f} m / {s['median_rotation_deg']:.2f} deg")
     return metrics

@@ -76,8 +76,11 @@ def test_fit_learns_and_selects_on_validation(tmp_path):
     cfg = TrainConfig(model=TINY, epochs=20, batch_size=32, lr=1e-2, beta=1.0)
     model, hist = fit(f[:, None], q, t, vf, q[:30], vt, stats, cfg)
     meds = [h["val_median_position_m"] for h in hist["history"]]
-    assert hist["best_epoch"] == int(np.argmin(meds))
-    assert hist["val"]["median_position_m"] == pytest.approx(min(meds))
+    # Without a reference the score is metres + degrees / 10; the kept epoch is the one that minimises it.
+    scores = [h["val_median_position_m"] + h["val_median_rotation_deg"] / 10 for h in hist["history"]]
+    assert [h["val_score"] for h in hist["history"]] == pytest.approx(scores)
+    assert hist["best_epoch"] == int(np.argmin(scores))
+    assert hist["val"]["median_position_m"] == pytest.approx(meds[hist["best_epoch"]])
     # Mean-position guess: median |x - 5| for x uniform in [0, 10] is 2.5 m; learning beats it clearly.
     assert min(meds) < 1.0
     q_hat, t_hat = predict(model, vf, stats)

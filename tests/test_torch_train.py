@@ -14,7 +14,7 @@ from torch_fakes import image_dataset  # noqa: E402
 from lsi_tools.cli import main  # noqa: E402
 from lsi_tools.core.errors import LsiError  # noqa: E402
 from lsi_tools.core.io import read_dataset, read_split  # noqa: E402
-from lsi_tools.torch.evaluate import evaluate, report_section  # noqa: E402
+from lsi_tools.torch.evaluate import evaluate  # noqa: E402
 from lsi_tools.torch.features import cached_features, view_offsets  # noqa: E402
 from lsi_tools.torch.model import ModelConfig  # noqa: E402
 from lsi_tools.torch.train import TrainConfig, carve_validation, save_model, train_regressor  # noqa: E402
@@ -91,7 +91,7 @@ def test_train_then_evaluate_beats_mean_pose(tmp_path):
     ids, feats = cached_features(root, "s", ["train"], 2, 36, 32, 0, no_backbone)
     assert feats.shape == (40, 2, 1280)
     path = save_model(tmp_path / "m.pt", res)
-    m = evaluate(root, "s", path, backbone=ColourBackbone)
+    m = evaluate(root, "s", path, backbone=ColourBackbone, methods=("retrieval", "oracle", "mean"))
     meth = m["methods"]
     assert set(meth) == {"regressor (lstm)", "retrieval", "pose oracle", "mean pose"}
     assert all(s["n"] == 10 for s in meth.values())
@@ -99,8 +99,7 @@ def test_train_then_evaluate_beats_mean_pose(tmp_path):
     assert meth["pose oracle"]["median_position_m"] == pytest.approx(0.2)
     assert meth["retrieval"]["median_position_m"] == pytest.approx(0.2)
     assert meth["regressor (lstm)"]["median_position_m"] < meth["mean pose"]["median_position_m"] / 3
-    sec = report_section(m)
-    assert sec["id"] == "regressor" and len(sec["tables"][0]["rows"]) == 4
+    assert m["train_methods"]["regressor (lstm)"]["n"] == 40    # the error on its own training images too
     with pytest.raises(LsiError, match="trained on split"):
         evaluate(root, "other", path, backbone=ColourBackbone)
     # The same split name made again with other labels: its test set now holds training images.
@@ -128,13 +127,14 @@ def test_cli_train_and_evaluate_with_the_real_backbone(tmp_path, capsys):
     assert main(args) == 1                                      # exists, no --overwrite
     assert "already exists" in capsys.readouterr().err
     (tmp_path / "report.json").write_text(json.dumps({"title": "r", "sections": []}))
-    assert main(["evaluate", str(root), "--split", "s", "--model", str(model), "-q",
+    assert main(["evaluate", str(root), "--split", "s", "--model", str(model), "-q", "--no-control",
+                 "--methods", "retrieval,oracle,mean",
                  "--report", str(tmp_path / "report.json"), "--html", str(tmp_path / "report.html")]) == 0
-    metrics = json.loads(model.with_suffix(".eval.json").read_text())
+    metrics = json.loads(model.with_suffix(".eval.json").read_text())["splits"]["s"]
     assert metrics["n_test"] == 2 and metrics["methods"]["retrieval"]["n"] == 2
     doc = json.loads((tmp_path / "report.json").read_text())
     assert [s["id"] for s in doc["sections"]] == ["regressor"]
-    assert "Regressor and baselines" in (tmp_path / "report.html").read_text()
+    assert "Every method on the split and its control" in (tmp_path / "report.html").read_text()
     feats = list((root / "cache" / "features").glob("*.npz"))
     assert len(feats) == 1                                      # one view: train and test share a file
     with np.load(feats[0]) as z:

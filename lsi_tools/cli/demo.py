@@ -1,10 +1,11 @@
 """``lsi demo [DIR]``: the whole job end to end on a synthetic capture that needs no download.
 
 synth -> convert (NavVis layout, and the same capture as a rig capture) -> compare with the ground truth
--> official and spatial splits -> validate each split with its HTML + JSON report -> train the reference
-regressor on the spatial split and evaluate it beside the baselines, adding its section to that split's
-report (with the [torch] extra; skipped with a note without it, or with --no-train). Every stage is the same
-command a user would type (run through ``lsi_tools.cli.main``), printed before it runs.
+-> official, spatial and control splits -> validate each split with its HTML + JSON report -> train the
+reference regressor on the spatial split and evaluate it beside the baselines (retrieval, structure (sift) with
+the [colmap] extra, pose oracle, mean pose) and beside the same on the leaky control split, adding the verdict
+section to both splits' reports (with the [torch] extra; skipped with a note without it, or with --no-train).
+Every stage is the same command a user would type (run through ``lsi_tools.cli.main``), printed before it runs.
 """
 
 from __future__ import annotations
@@ -17,16 +18,19 @@ from lsi_tools.cli._console import out
 from lsi_tools.cli.synth import add_capture_options
 from lsi_tools.core.values import int_in
 
-SPLITS = (("official", ["--mode", "official"]), ("spatial-2m", ["--mode", "spatial", "--min-gap", "2"]))
+TRAIN_SPLIT = "spatial-2m"  # the regressor is trained and tested where test is not a copy of train ...
+CONTROL = f"{TRAIN_SPLIT}-control"  # ... and on a leaky control (random by location, same test share)
+SPLITS = (("official", ["--mode", "official"]), (TRAIN_SPLIT, ["--mode", "spatial", "--min-gap", "2"]),
+          (CONTROL, ["--mode", "random", "--test-fraction", "0.2"]))
 MIN_LOCATIONS = 8  # the spatial split needs test regions and a gap with training left around them
-TRAIN_SPLIT = "spatial-2m"  # the regressor is trained and tested where test is not a copy of train
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="synth -> convert -> split -> validate -> train -> report, from nothing",
                        description="Render a small synthetic TUM-LSI-style capture into DIR, convert it, make "
-                       "the official and a spatial split, validate both with HTML reports, and train and evaluate "
-                       "the reference regressor on the spatial split (with the [torch] extra).")
+                       "the official, a spatial and a random control split, validate each with HTML reports, and "
+                       "train and evaluate the reference regressor and its baselines on the spatial split and the "
+                       "control (with the [torch] extra; the SIFT baseline with the [colmap] extra).")
     p.add_argument("dir", metavar="DIR", type=Path, nargs="?", default=Path("demo"),
                    help="working folder (default: ./demo)")
     add_capture_options(p, min_locations=MIN_LOCATIONS)
@@ -88,9 +92,12 @@ def run(args: argparse.Namespace) -> int:
         model = d / "models" / f"{TRAIN_SPLIT}-lstm.pt"
         rc = step(["train", str(ds), "--split", TRAIN_SPLIT, "--model", str(model), "--epochs", str(args.epochs),
                     *ow])
-        rc = rc or step(["evaluate", str(ds), "--split", TRAIN_SPLIT, "--model", str(model),
+        rc = rc or step(["evaluate", str(ds), "--split", TRAIN_SPLIT, "--model", str(model), "--control", CONTROL,
+                          "--intrinsics", str(cap / "rig.yaml"),
                           "--report", str(d / f"report-{TRAIN_SPLIT}.json"),
-                          "--html", str(d / f"report-{TRAIN_SPLIT}.html"), *ow])
+                          "--html", str(d / f"report-{TRAIN_SPLIT}.html"),
+                          "--control-report", str(d / f"report-{CONTROL}.json"),
+                          "--control-html", str(d / f"report-{CONTROL}.html"), *ow])
         if rc:
             return rc
     show(f"demo done in {d}: capture {cap}, dataset {ds}")

@@ -119,6 +119,18 @@ def cached_features(root: str | Path, split_name: str, parts: Sequence[str], vie
         with np.load(path, allow_pickle=False) as z:
             known = dict(zip(z["ids"].tolist(), z["feats"], strict=True))
     missing = [i for i in ds.image_ids.tolist() if i not in known]
+    if missing:  # a cache with more views holds the same first views (offsets depend on seed, view and id only)
+        for wider in sorted(path.parent.glob(f"{BACKBONE}-s{size}-c{crop}-v*-seed{seed}.npz")):
+            v = int(wider.name.split("-v")[-1].split("-")[0])
+            if v <= views:
+                continue
+            with np.load(wider, allow_pickle=False) as z:
+                have = dict(zip(z["ids"].tolist(), range(len(z["ids"])), strict=True))
+                take = [i for i in missing if i in have]
+                if take:
+                    rows = z["feats"][[have[i] for i in take]][:, :views]
+                    known.update(zip(take, rows, strict=True))
+            missing = [i for i in missing if i not in known]
     if missing:
         sub = PoseDataset(root, split_name, parts, transform=prep, decode_size=size, ids=missing)
         feats = extract_features(sub, backbone(), views, crop, seed, workers=workers, on_image=on_image)

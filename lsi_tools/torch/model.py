@@ -77,6 +77,12 @@ def build_model(cfg: ModelConfig) -> nn.Module:
 
 def pose_loss(t_pred: torch.Tensor, q_pred: torch.Tensor, t_true: torch.Tensor, q_true: torch.Tensor,
               beta: float) -> torch.Tensor:
-    """Batch mean of ||t - t^|| + beta * ||q - q^ / ||q^|| ||  (PoseNet's loss, Euclidean norms)."""
+    """Batch mean of ||t - t^|| + beta * min(||q - u||, ||q + u||) with u = q^ / ||q^|| (Euclidean norms).
+
+    PoseNet's loss compares q with u directly, but q and -q are one rotation: targets are stored with
+    w >= 0, so two views a few degrees apart across w = 0 get opposite targets, and a network fitting both
+    averages them towards zero. Taking the nearer of the two signs makes the loss a function of the rotation.
+    """
     q_unit = q_pred / q_pred.norm(dim=1, keepdim=True).clamp_min(1e-12)
-    return ((t_true - t_pred).norm(dim=1) + beta * (q_true - q_unit).norm(dim=1)).mean()
+    dq = torch.minimum((q_true - q_unit).norm(dim=1), (q_true + q_unit).norm(dim=1))
+    return ((t_true - t_pred).norm(dim=1) + beta * dq).mean()

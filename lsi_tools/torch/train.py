@@ -10,6 +10,7 @@ Each epoch every training image contributes one of its cached views (crops) chos
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -23,7 +24,7 @@ import torch
 from lsi_tools.core.atomic import atomic_file
 from lsi_tools.core.checked import open_dataset, open_split
 from lsi_tools.core.errors import LsiError, OutputExistsError
-from lsi_tools.core.schema import pose_arrays
+from lsi_tools.core.schema import column_array, pose_arrays
 from lsi_tools.torch.dataset import pose_stats, select_split
 from lsi_tools.torch.features import BACKBONE, cached_features, load_backbone
 from lsi_tools.torch.model import ModelConfig, build_model, pose_loss
@@ -42,6 +43,10 @@ class TrainConfig:
     val_fraction: float = 0.15    # share of training locations held out for model selection
     val_min_gap: float | None = None  # metres between fit and validation locations (default: the split's)
     val_region_size: float | None = None  # size of the validation regions (default: the split's region size)
+    val_mode: str = "auto"        # how validation is carved: 'random' or 'spatial'; auto: like the split
+    refit: bool = True            # after selection, train again on ALL training images for the chosen epochs
+    patience: int | None = 15     # stop selecting after this many epochs without a better validation score
+    schedule: str = "constant"    # learning rate per epoch: 'constant', or 'cosine' from lr to 0 over `epochs`
     views: int = 4                # cached crops per training image (view 0 = centre)
     size: int = 256
     crop: int = 224
@@ -56,7 +61,8 @@ class TrainConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> TrainConfig:
-        return TrainConfig(**{**d, "model": ModelConfig(**d["model"])})
+        known = {f for f in TrainConfig.__dataclass_fields__}
+        return TrainConfig(**{**{k: v for k, v in d.items() if k in known}, "model": ModelConfig(**d["model"])})
 
 
 @dataclass
@@ -65,21 +71,37 @@ class TrainResult:
     meta: dict[str, Any]      # everything saved beside the weights (config, stats, history, selection)
 
 
+def validation_mode(cfg_mode: str, split_params: dict[str, Any]) -> str:
+    """'spatial' for a spatial split (validation must extrapolate as its test does), else 'random'
+    (official and random splits test interpolation between training places)."""
+    if cfg_mode in ("random", "spatial"):
+        return cfg_mode
+    if cfg_mode != "auto":
+        raise LsiError(f"validation mode must be auto, random or spatial, got {cfg_mode!r}")
+    return "spatial" if split_params.get("mode") == "spatial" else "random"
+
+
 def carve_validation(frames: pa.Table, split_table: pa.Table, fraction: float, min_gap: float, seed: int,
-                     region_size: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(fit ids, validation ids) from the split's train images: a spatial split of the training locations
-    (whole regions of ``region_size`` metres, locations within ``min_gap`` of validation dropped), so
-    selection is not flattered by neighbours of the validation images and sees test-like held-out places."""
-    from lsi_tools.split import spatial_split
+                     region_size: float | None = None, mode: str = "spatial") -> tuple[np.ndarray, np.ndarray]:
+    """(fit ids, validation ids) from the split's train images, by whole locations.
+
+    ``spatial``: a spatial split of the training locations (whole regions of ``region_size`` metres,
+    locations within ``min_gap`` of validation dropped), so selection sees held-out places the way a spatial
+    test does. ``random``: a seeded random share of the training locations (``min_gap`` unused), matching a
+    split whose test locations are interleaved with the training ones."""
+    from lsi_tools.split import random_split, spatial_split
 
     if not 0.0 < fraction < 1.0:
         raise LsiError(f"--val-fraction must be between 0 and 1 (exclusive), got {fraction:g}")
     rows = select_split(frames, split_table, ["train"])
-    res = spatial_split(frames.take(pa.array(rows)), fraction, min_gap, seed, region_size=region_size,
-                        keep_ceiling=True)
+    sub = frames.take(pa.array(rows))
+    if mode == "random":
+        res = random_split(sub, fraction, seed, keep_ceiling=True)
+    else:
+        res = spatial_split(sub, fraction, min_gap, seed, region_size=region_size, keep_ceiling=True)
     fit, val = res.image_ids[res.labels == "train"], res.image_ids[res.labels == "test"]
     if len(fit) == 0 or len(val) == 0:
-        raise LsiError(f"carving a validation part ({fraction:g} of {len(rows)} training images, min gap "
+        raise LsiError(f"carving a validation part ({fraction:g} of {len(rows)} training images, {mode}, min gap "
                        f"{min_gap:g} m) left {len(fit)} to fit and {len(val)} to validate: need both")
     return fit, val
 
@@ -135,23 +157,47 @@ def _epoch(model: torch.nn.Module, opt: torch.optim.Optimizer, feats: torch.Tens
     return total / max(1, len(order))
 
 
-def fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray, val_q: np.ndarray,
-        val_t: np.ndarray, stats: dict[str, Any], cfg: TrainConfig,
-        on_epoch: Callable[[int, dict[str, Any]], None] | None = None) -> tuple[torch.nn.Module, dict[str, Any]]:
-    """Adam on (N, views, D) features; keeps the epoch with the smallest validation median position
-    error (rotation breaks ties). Returns the selected model and the training history."""
+def learning_rate(cfg: TrainConfig, epoch: int) -> float:
+    """The rate of ``epoch`` (counted from 0): constant, or a half cosine from ``lr`` down to 0 at ``epochs``."""
+    if cfg.schedule == "constant":
+        return cfg.lr
+    if cfg.schedule == "cosine":
+        return cfg.lr * 0.5 * (1.0 + math.cos(math.pi * epoch / max(1, cfg.epochs)))
+    raise LsiError(f"unknown learning-rate schedule {cfg.schedule!r} (expected constant or cosine)")
+
+
+def selection_score(val: dict[str, Any], ref: tuple[float, float] | None) -> float:
+    """One number for choosing the epoch from position AND rotation: each validation median divided by that
+    of a reference (the mean-pose baseline on the same images), summed; without a reference, metres plus
+    degrees / 10."""
+    pos, rot = val["median_position_m"], val["median_rotation_deg"]
+    if pos is None or rot is None:
+        return float("inf")
+    if ref is None or not (ref[0] > 0 and ref[1] > 0):
+        return float(pos + rot / 10.0)
+    return float(pos / ref[0] + rot / ref[1])
+
+
+def fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray | None, val_q: np.ndarray | None,
+        val_t: np.ndarray | None, stats: dict[str, Any], cfg: TrainConfig,
+        on_epoch: Callable[[int, dict[str, Any]], None] | None = None, *, epochs: int | None = None,
+        val_ref: tuple[float, float] | None = None) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """Adam on (N, views, D) features for ``epochs`` (default cfg.epochs). With validation data, keeps the
+    epoch with the best ``selection_score`` (position and rotation); without, returns the last epoch.
+    Returns the model and the training history."""
     before = torch.get_num_threads()
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
     try:
-        return _fit(feats, q, t, val_feats, val_q, val_t, stats, cfg, on_epoch)
+        return _fit(feats, q, t, val_feats, val_q, val_t, stats, cfg, on_epoch, epochs or cfg.epochs, val_ref)
     finally:
         torch.set_num_threads(before)
 
 
-def _fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray, val_q: np.ndarray,
-         val_t: np.ndarray, stats: dict[str, Any], cfg: TrainConfig,
-         on_epoch: Callable[[int, dict[str, Any]], None] | None) -> tuple[torch.nn.Module, dict[str, Any]]:
+def _fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray | None, val_q: np.ndarray | None,
+         val_t: np.ndarray | None, stats: dict[str, Any], cfg: TrainConfig,
+         on_epoch: Callable[[int, dict[str, Any]], None] | None, epochs: int,
+         val_ref: tuple[float, float] | None) -> tuple[torch.nn.Module, dict[str, Any]]:
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     model = build_model(cfg.model)
@@ -159,23 +205,44 @@ def _fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray,
     ft = torch.from_numpy(np.ascontiguousarray(feats, np.float32))
     tt = torch.from_numpy(normalise(t, stats).astype(np.float32))
     qt = torch.from_numpy(q.astype(np.float32))
-    history, best, best_key, best_state = [], -1, (np.inf, np.inf), None
-    for epoch in range(cfg.epochs):
+    history, best, best_key, best_state = [], epochs - 1 if val_feats is None else 0, np.inf, None
+    for epoch in range(epochs):
+        for group in opt.param_groups:  # the schedule runs over cfg.epochs, so a refit for fewer epochs
+            group["lr"] = learning_rate(cfg, epoch)  # sees exactly the rates the selection run saw
         loss = _epoch(model, opt, ft, tt, qt, cfg, gen)
-        val = _validate(model, val_feats, val_q, val_t, stats)
-        row = {"epoch": epoch, "loss": loss, "val_median_position_m": val["median_position_m"],
-               "val_median_rotation_deg": val["median_rotation_deg"]}
+        row: dict[str, Any] = {"epoch": epoch, "loss": loss}
+        if val_feats is not None:
+            val = _validate(model, val_feats, val_q, val_t, stats)  # type: ignore[arg-type]
+            key = selection_score(val, val_ref)
+            row.update(val_median_position_m=val["median_position_m"],
+                       val_median_rotation_deg=val["median_rotation_deg"], val_score=key)
+            if key < best_key:
+                best, best_key, best_state = epoch, key, copy.deepcopy(model.state_dict())
         history.append(row)
-        key = (val["median_position_m"], val["median_rotation_deg"])
-        if key < best_key:
-            best, best_key, best_state = epoch, key, copy.deepcopy(model.state_dict())
         if on_epoch is not None:
             on_epoch(epoch, row)
+        if val_feats is not None and cfg.patience is not None and epoch - best >= cfg.patience:
+            break  # no better validation score for `patience` epochs: later ones are not chosen either
     if best_state is not None:
         model.load_state_dict(best_state)
     model.eval()
-    return model, {"history": history, "best_epoch": best,
-                   "val": _validate(model, val_feats, val_q, val_t, stats)}
+    out: dict[str, Any] = {"history": history, "best_epoch": best}
+    if val_feats is not None:
+        out["val"] = _validate(model, val_feats, val_q, val_t, stats)  # type: ignore[arg-type]
+    return model, out
+
+
+def _mean_pose_reference(q_fit: np.ndarray, t_fit: np.ndarray, cam_fit: np.ndarray, q_val: np.ndarray,
+                         t_val: np.ndarray, cam_val: np.ndarray) -> tuple[float, float] | None:
+    """Median position and rotation error of the fit part's mean pose on the validation images."""
+    from lsi_tools.core.metrics import pose_errors, summarise_errors
+    from lsi_tools.split.leakage import mean_pose
+
+    mq, mt, ok = mean_pose(q_fit, t_fit, cam_fit, cam_val)
+    if not ok.any():
+        return None
+    s = summarise_errors(*pose_errors(mq[ok], mt[ok], q_val[ok], t_val[ok]))
+    return float(s["median_position_m"]), float(s["median_rotation_deg"])
 
 
 def train_regressor(root: str | Path, split_name: str, cfg: TrainConfig = TrainConfig(),
@@ -189,9 +256,10 @@ def train_regressor(root: str | Path, split_name: str, cfg: TrainConfig = TrainC
     split_table, info = open_split(ds, split_name)
     stats = pose_stats(ds.frames, split_table)
     params = info.get("params", {})
+    mode = validation_mode(cfg.val_mode, params)
     gap = cfg.val_min_gap if cfg.val_min_gap is not None else float(params.get("min_gap_m", 0.0))
     region = cfg.val_region_size if cfg.val_region_size is not None else params.get("region_size_m")
-    fit_ids, val_ids = carve_validation(ds.frames, split_table, cfg.val_fraction, gap, cfg.seed, region)
+    fit_ids, val_ids = carve_validation(ds.frames, split_table, cfg.val_fraction, gap, cfg.seed, region, mode)
     ids, feats = cached_features(root, split_name, ["train"], cfg.views, cfg.size, cfg.crop, cfg.seed,
                                  backbone, cfg.workers, on_image)
     t1 = time.perf_counter()
@@ -199,15 +267,25 @@ def train_regressor(root: str | Path, split_name: str, cfg: TrainConfig = TrainC
     fi = np.asarray([pos[k] for k in fit_ids.tolist()])
     vi = np.asarray([pos[k] for k in val_ids.tolist()])
     rows = select_split(ds.frames, split_table, ["train"])
-    q_all, t_all = pose_arrays(ds.frames.take(pa.array(rows)))  # same order as ids (frames order)
-    model, hist = fit(feats[fi], q_all[fi], t_all[fi], feats[vi, 0], q_all[vi], t_all[vi], stats, cfg, on_epoch)
+    sub = ds.frames.take(pa.array(rows))
+    q_all, t_all = pose_arrays(sub)  # same order as ids (frames order)
+    cam = column_array(sub, "camera_id")
+    ref = _mean_pose_reference(q_all[fi], t_all[fi], cam[fi], q_all[vi], t_all[vi], cam[vi])
+    model, hist = fit(feats[fi], q_all[fi], t_all[fi], feats[vi, 0], q_all[vi], t_all[vi], stats, cfg, on_epoch,
+                      val_ref=ref)
     t2 = time.perf_counter()
+    refit_epochs = None
+    if cfg.refit:  # the chosen epoch count, now on every training image (validation and gap ones included)
+        refit_epochs = hist["best_epoch"] + 1
+        model, _ = fit(feats, q_all, t_all, None, None, None, stats, cfg, epochs=refit_epochs)
+    t3 = time.perf_counter()
     # Every image the model saw (fit and validation): evaluate refuses a test set that shares any of them.
     meta = {"format": MODEL_FORMAT, "backbone": BACKBONE, "split": split_name, "config": cfg.to_dict(),
             "train_image_ids": [str(i) for i in ids.tolist()],
-            "stats": stats, "n_fit": int(len(fi)), "n_val": int(len(vi)), "val_min_gap_m": gap,
-            "val_region_size_m": region, **hist,
-            "seconds": {"features": t1 - t0, "training": t2 - t1, "total": t2 - t0}}
+            "stats": stats, "n_fit": int(len(fi)), "n_val": int(len(vi)), "val_mode": mode, "val_min_gap_m": gap,
+            "val_region_size_m": region, "val_reference_mean_pose": ref, "refit_epochs": refit_epochs,
+            "n_refit": int(len(ids)) if refit_epochs else 0, **hist,
+            "seconds": {"features": t1 - t0, "training": t2 - t1, "refit": t3 - t2, "total": t3 - t0}}
     return TrainResult(model, meta)
 
 
@@ -244,4 +322,4 @@ def load_model(path: str | Path) -> TrainResult:
 
 
 __all__ = ["TrainConfig", "TrainResult", "carve_validation", "fit", "load_model", "predict",
-           "save_model", "train_regressor"]
+           "save_model", "selection_score", "train_regressor", "validation_mode"]
