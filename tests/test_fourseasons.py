@@ -113,8 +113,10 @@ def test_a_gnss_header_without_hash_is_read_by_name_too(tmp_path):
     text = (rec / "GNSSPoses.txt").read_text().removeprefix("# ")
     (rec / "GNSSPoses.txt").write_text(text)
     assert convert("4seasons", rec, tmp_path / "out").code == 0
-    _, t = pose_arrays(read_dataset(tmp_path / "out").frames)
-    np.testing.assert_allclose(t[1], [20, 0, 0], atol=1e-6)
+    frames = read_dataset(tmp_path / "out").frames
+    _, t = pose_arrays(frames)
+    row = {i: r for r, i in enumerate(column_array(frames, "image_id").tolist())}
+    np.testing.assert_allclose(t[row[f"recording_2020-10-07_14-47-51/cam0/{IDS[2]}"]], [20, 0, 0], atol=1e-6)
 
 
 def test_stereo_matrix_is_cam1_from_cam0(tmp_path):

@@ -34,16 +34,19 @@ def test_pose_is_the_inverse_rotation_and_the_centre_and_intrinsics_from_the_hea
                   points=["0 0 0 255 255 255 1 0 0 10 20"])
     assert convert("nvm", f, tmp_path / "out", "--scene", "aachen").code == 0
     ds = read_dataset(tmp_path / "out")
-    q, t = pose_arrays(ds.frames)
+    # rows in the order of the table layout (scene, sequence, location, camera): compared in source order
+    by_id = {i: r for r, i in enumerate(column_array(ds.frames, "image_id").tolist())}
+    assert set(by_id) == {"aachen/db/1", "aachen/query/2", "aachen/db/missing"}
+    frames = ds.frames.take([by_id[i] for i in ("aachen/db/1", "aachen/query/2", "aachen/db/missing")])
+    q, t = pose_arrays(frames)
     # camera_from_world = Rz(90) -> world_from_cam = Rz(-90); the centre is taken as written
     np.testing.assert_allclose(q, [[C, 0, 0, -S], [1, 0, 0, 0], [0, 1, 0, 0]], atol=1e-16)
     np.testing.assert_array_equal(t, [[1, 2, 3], [-4, 0.5, 7], [0, 0, 0]])
-    assert column_array(ds.frames, "image_id").tolist() == ["aachen/db/1", "aachen/query/2", "aachen/db/missing"]
-    assert column_array(ds.frames, "sequence").tolist() == ["db", "query", "db"]
+    assert column_array(frames, "sequence").tolist() == ["db", "query", "db"]
     # SIMPLE_RADIAL f, w/2, h/2, k = -radial; no size (absent image) -> no intrinsics
-    assert ds.frames.column("params").to_pylist() == [[500, 32, 24, 0.01], [250.5, 15, 10, -0.25], None]
-    assert ds.frames.column("camera_model").to_pylist() == ["SIMPLE_RADIAL", "SIMPLE_RADIAL", None]
-    assert ds.frames.column("image_path").to_pylist() == ["images/db/1.jpg", "images/query/2.png", None]
+    assert frames.column("params").to_pylist() == [[500, 32, 24, 0.01], [250.5, 15, 10, -0.25], None]
+    assert frames.column("camera_model").to_pylist() == ["SIMPLE_RADIAL", "SIMPLE_RADIAL", None]
+    assert frames.column("image_path").to_pylist() == ["images/db/1.jpg", "images/query/2.png", None]
     assert ds.manifest["notes"] == ["warning: 1 of 3 images missing (poses kept; no size, so their intrinsics "
                                     "are left null)"]
     assert ds.manifest["intrinsics"]["frames"] == 2

@@ -2,12 +2,13 @@
 
 ```
 OUT/dataset.json          manifest (see schema.MANIFEST_FIELDS)
-OUT/frames.parquet        one row per image (schema.FRAME_COLUMNS)
-OUT/splits/<name>.parquet image_id -> split, parameters and results in the Arrow metadata
+OUT/frames.parquet        one row per image (schema.FRAME_COLUMNS), sorted and in row groups (core.layout)
+OUT/splits/<name>.parquet image_id -> split (sorted by image_id), parameters and results in the Arrow metadata
 OUT/images/...            optional, linked or copied images
 ```
 Every write validates first, goes to a temporary path next to the target and is renamed into place, so
 a failure never leaves a half-written dataset. Nothing is replaced unless ``overwrite=True``.
+Reads take ``columns=`` to read only those columns of the frame table (memory-mapped, nothing else decoded).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from lsi_tools.core.checks import check_frames, check_manifest, check_split_tabl
 from lsi_tools.core.errors import LsiError, OutputExistsError, SourceLayoutError, UsageError, ValidationError
 from lsi_tools.core.imagesize import image_size
 from lsi_tools.core.intrinsics import check_intrinsics
+from lsi_tools.core.layout import FRAME_ORDER, SPLIT_ORDER, ordered, write_table
 from lsi_tools.core.schema import POSE_CONVENTION, SCHEMA_VERSION, frame_schema, split_schema
 from lsi_tools.core.values import safe_name
 from lsi_tools.core.version import __version__
@@ -145,7 +147,8 @@ def complete_manifest(manifest: dict[str, Any], frames: pa.Table, images_mode: s
 
 def write_dataset(out: str | Path, frames: pa.Table, manifest: dict[str, Any], *, overwrite: bool = False,
                   images: ImageTransfer | None = None, command: str | None = None) -> Dataset:
-    """Validate and write a dataset folder atomically. Returns what a read would give."""
+    """Validate and write a dataset folder atomically. Returns what a read would give: the rows in the
+    order of ``layout.FRAME_ORDER`` (row numbers in a refusal are those of ``frames`` as given)."""
     out = Path(out)
     if (out.exists() or out.is_symlink()) and not overwrite:
         raise OutputExistsError(out)
@@ -160,23 +163,26 @@ def write_dataset(out: str | Path, frames: pa.Table, manifest: dict[str, Any], *
         raise ValidationError([p.replace("frames.parquet:", "converted frames (not written):", 1) for p in problems])
     if images is not None and images.mode != "none":
         _check_headers(frames, images)
+    frames = ordered(frames, FRAME_ORDER)
     with atomic_dir(out, overwrite) as tmp:
         if images is not None:
             _transfer_images(tmp, images)
-        pq.write_table(frames, tmp / FRAMES, compression="zstd")
+        write_table(frames, tmp / FRAMES, FRAME_ORDER, compression="zstd")
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=False) + "\n")
     log.info("wrote %s: %d frames, %d images (%s)", out, frames.num_rows, n_images, manifest["images"]["mode"])
     return Dataset(out, manifest, frames)
 
 
-def read_dataset(root: str | Path) -> Dataset:
+def read_dataset(root: str | Path, columns: Sequence[str] | None = None) -> Dataset:
+    """The manifest and the frame table; with ``columns``, only those columns of it (in that order), each
+    one refused with the file's name if the file lacks it."""
     root = Path(root)
     mpath, fpath = root / MANIFEST, root / FRAMES
     for p in (mpath, fpath):
         if not p.is_file():
             raise SourceLayoutError(p, None, "a dataset folder written by 'lsi convert'", "no such file")
     manifest = _read_json_object(mpath, "the manifest (a JSON object)")
-    frames = _read_parquet(fpath)
+    frames = _read_parquet(fpath, columns)
     return Dataset(root, manifest, frames)
 
 
@@ -199,10 +205,18 @@ def _read_json_object(path: Path, what: str) -> dict[str, Any]:
     return doc
 
 
-def _read_parquet(path: Path) -> pa.Table:
-    """A Parquet file's table, fully validated (Parquet does not check that strings are UTF-8 on reading)."""
+def _read_parquet(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
+    """A Parquet file's table (or those of its columns), memory-mapped and fully validated (Parquet does not
+    check that strings are UTF-8 on reading)."""
     try:
-        table = pq.read_table(path)
+        if columns is not None:
+            columns = list(dict.fromkeys(columns))
+            have = set(pq.read_schema(path, memory_map=True).names)
+            missing = [c for c in columns if c not in have]
+            if missing:
+                raise SourceLayoutError(path, None, f"a table with column(s) {', '.join(map(repr, missing))}",
+                                        f"none of that name ({len(have)} other columns)")
+        table = pq.read_table(path, columns=columns, memory_map=True)
         table.validate(full=True)
         return table
     except (pa.ArrowException, OSError, ValueError, TypeError, KeyError, IndexError) as e:
@@ -221,7 +235,8 @@ def split_path(root: str | Path, name: str) -> Path:
 def write_split(root: str | Path, name: str, image_ids: Sequence[str] | np.ndarray,
                 split: Sequence[str] | np.ndarray, info: dict[str, Any], *, overwrite: bool = False,
                 frames: pa.Table | None = None) -> Path:
-    """Write splits/<name>.parquet atomically; ``info`` (parameters and results) goes in its metadata."""
+    """Write splits/<name>.parquet atomically, its rows sorted by image_id; ``info`` (parameters and results)
+    goes in its metadata."""
     path = split_path(root, name)
     if path.exists() and not overwrite:
         raise OutputExistsError(path)
@@ -234,9 +249,9 @@ def write_split(root: str | Path, name: str, image_ids: Sequence[str] | np.ndarr
     if problems:
         raise ValidationError([f"split {name!r}: {p}" for p in problems])
     meta = {"lsi_split": json.dumps({"name": name, **info}, sort_keys=False)}
-    table = table.replace_schema_metadata(meta)
+    table = ordered(table, SPLIT_ORDER).replace_schema_metadata(meta)
     with atomic_file(path, overwrite=overwrite, lock=True) as tmp:
-        pq.write_table(table, tmp)
+        write_table(table, tmp, SPLIT_ORDER)
     log.info("wrote %s: %d images", path, table.num_rows)
     return path
 
@@ -251,6 +266,7 @@ def file_sha256(path: Path) -> str:
 
 
 def read_split(root: str | Path, name: str) -> tuple[pa.Table, dict[str, Any]]:
+    """A split table (image_id, split) and its recorded parameters (written by ``write_split``)."""
     path = split_path(root, name)
     if not path.is_file():
         raise LsiError(f"{path}: no split named {name!r} (make one with 'lsi split')")
