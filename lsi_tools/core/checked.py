@@ -2,7 +2,9 @@
 here, so a broken or foreign file is refused with its name before any work, never half-used.
 
 ``open_dataset`` = ``read_dataset`` + the manifest's keys and types + the frame table's schema and values
-(the same checks that make ``lsi validate`` fail). ``open_split`` = ``read_split`` + a split table of string
+(the same checks that make ``lsi validate`` fail). With ``columns`` it reads only those (and image_id, which
+every message names) and checks exactly what it read: their types and values, and the intrinsics when all
+of their columns are among them. ``open_split`` = ``read_split`` + a split table of string
 ids and known labels, every id a frame, and the frames.parquet it was made for (its recorded checksum).
 ``lsi validate`` itself reads without these checks: it reports them instead.
 """
@@ -10,6 +12,7 @@ ids and known labels, every id a frame, and the frames.parquet it was made for (
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,13 +26,22 @@ from lsi_tools.core.io import FRAMES, Dataset, file_sha256, read_dataset, read_s
 log = logging.getLogger(__name__)
 
 
-def open_dataset(root: str | Path) -> Dataset:
-    """The dataset at ``root``, refused (ValidationError naming the folder) if its manifest or frames are broken."""
-    ds = read_dataset(root)
+INTRINSICS_COLUMNS = ("camera_model", "params", "width", "height")
+
+
+def open_dataset(root: str | Path, columns: Sequence[str] | None = None) -> Dataset:
+    """The dataset at ``root``, refused (ValidationError naming the folder) if its manifest or frames are broken.
+
+    ``columns``: read only these frame columns (plus image_id) and check only them.
+    """
+    if columns is not None:
+        columns = list(dict.fromkeys(["image_id", *columns]))
+    ds = read_dataset(root, columns)
     found = check_manifest(ds.manifest)
     if not any(f.level == "error" for f in found):
-        found += check_frames(ds.frames)
-        if not any(f.code in ("missing-column", "column-type") for f in found):
+        found += check_frames(ds.frames, columns)
+        if not any(f.code in ("missing-column", "column-type") for f in found) and (
+                columns is None or set(INTRINSICS_COLUMNS) <= set(columns)):
             found += check_intrinsics(ds.frames)
     problems = [f.message for f in found if f.level == "error"]
     if not problems and not ds.frames.num_rows:
@@ -38,7 +50,7 @@ def open_dataset(root: str | Path) -> Dataset:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise LsiError(f"{ds.root}: not a valid dataset: {problems[0]}{more}; 'lsi validate {ds.root}' lists "
                        "every problem")
-    log.info("read %s: %d frames (checked)", ds.root, ds.frames.num_rows)
+    log.info("read %s: %d frames, %d columns (checked)", ds.root, ds.frames.num_rows, ds.frames.num_columns)
     return ds
 
 

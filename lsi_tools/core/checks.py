@@ -9,6 +9,7 @@ messages name the row and the image_id so a user can find the culprit.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,7 +23,6 @@ from lsi_tools.core.schema import (
     MANIFEST_FIELDS,
     SCHEMA_VERSION,
     SPLIT_NAMES,
-    pose_arrays,
 )
 
 UNIT_TOL = 1e-6  # |norm(q) - 1| above this is not a unit quaternion
@@ -52,10 +52,13 @@ def rows_finding(level: str, code: str, what: str, rows: np.ndarray, ids: np.nda
     return Finding(level, code, msg, tuple(int(r) for r in rows[:MAX_LISTED]))
 
 
-def check_schema(frames: pa.Table) -> list[Finding]:
+def check_schema(frames: pa.Table, columns: Sequence[str] | None = None) -> list[Finding]:
+    """Every schema column present with its type and (if required) no nulls; with ``columns``, only those
+    (a table read with ``read_dataset(columns=...)``), and then other columns are not reported."""
     out = []
     names = set(frames.column_names)
-    for c in FRAME_COLUMNS:
+    wanted = FRAME_COLUMNS if columns is None else [c for c in FRAME_COLUMNS if c.name in set(columns)]
+    for c in wanted:
         if c.name not in names:
             out.append(Finding("error", "missing-column", f"frames.parquet: column {c.name!r} is missing"))
         elif not frames.schema.field(c.name).type.equals(c.type):
@@ -66,21 +69,74 @@ def check_schema(frames: pa.Table) -> list[Finding]:
             out.append(Finding("error", "null-in-required",
                                f"frames.parquet: column {c.name!r} has {frames.column(c.name).null_count} "
                                "null value(s); it is required"))
-    for extra in sorted(names - set(COLUMNS_BY_NAME)):
+    for extra in sorted(names - set(COLUMNS_BY_NAME)) if columns is None else ():
         out.append(Finding("warning", "unknown-column", f"frames.parquet: column {extra!r} is not in the schema"))
     return out
 
 
-def check_frames(frames: pa.Table) -> list[Finding]:
-    """Schema, finite poses, unit and canonical quaternions, unique ids, sane geo and sizes."""
-    out = check_schema(frames)
+def check_frames(frames: pa.Table, columns: Sequence[str] | None = None) -> list[Finding]:
+    """Schema, finite poses, unit and canonical quaternions, unique ids, sane geo and sizes.
+
+    With ``columns`` (which must include image_id, the name every message gives), only those columns are
+    expected and only their values are checked: a partial read is checked as far as it goes.
+    """
+    out = check_schema(frames, columns)
     if any(f.level == "error" for f in out):
         return out  # the value checks below assume the schema holds
+    have = set(frames.column_names) if columns is None else set(columns) & set(frames.column_names)
     ids = frames.column("image_id").to_numpy(zero_copy_only=False)
-    q, t = pose_arrays(frames)
-    finite = np.isfinite(q).all(1) & np.isfinite(t).all(1)
+    out += _pose_findings(frames, have, ids)
+    if pc.count_distinct(frames.column("image_id")).as_py() != frames.num_rows:
+        counts = pc.value_counts(frames.column("image_id"))
+        dup_vals = [v["values"].as_py() for v in counts if v["counts"].as_py() > 1]
+        dup_rows = np.flatnonzero(np.isin(ids, dup_vals))
+        out.append(rows_finding("error", "duplicate-image-id", "duplicate image_id", dup_rows, ids))
+    for name, lo, hi in (("lat", -90.0, 90.0), ("lon", -180.0, 180.0), ("geo_height", -np.inf, np.inf)):
+        if name not in have:
+            continue
+        col = frames.column(name)
+        v = col.to_numpy(zero_copy_only=False).astype(float)
+        ok = ~col.is_null().to_numpy(zero_copy_only=False)  # null = not geo-referenced; NaN = broken
+        bad = ok & ~((v >= lo) & (v <= hi))
+        if bad.any():
+            out.append(rows_finding("error", f"bad-{name}", f"{name} not finite or outside [{lo}, {hi}]", bad,
+                                    ids))
+    out += _name_findings(frames, ids, have)
+    for name in ("image_path", "depth_path"):
+        if name not in have:
+            continue
+        bad = paths_escaping(frames.column(name))
+        if bad.any():
+            out.append(rows_finding("error", f"{name.replace('_', '-')}-outside",
+                                    f"{name} not a relative path inside the dataset folder", bad, ids))
+    for name in ("width", "height"):
+        if name not in have:
+            continue
+        v = frames.column(name).to_numpy(zero_copy_only=False).astype(float)
+        bad = ~np.isnan(v) & (v <= 0)
+        if bad.any():
+            out.append(rows_finding("error", f"bad-{name}", f"non-positive image {name}", bad, ids))
+    return out
+
+
+def _pose_findings(frames: pa.Table, have: set[str], ids: np.ndarray) -> list[Finding]:
+    """Finite values in the pose columns present; unit, canonical quaternions."""
+    out = []
+    q = t = None
+    if "world_from_cam_q" in have:
+        q = np.asarray(pc.list_flatten(frames.column("world_from_cam_q")).to_numpy(zero_copy_only=False)
+                       ).reshape(-1, 4)
+    if "world_from_cam_t" in have:
+        t = np.asarray(pc.list_flatten(frames.column("world_from_cam_t")).to_numpy(zero_copy_only=False)
+                       ).reshape(-1, 3)
+    finite = np.ones(frames.num_rows, dtype=bool)
+    for arr in (q, t):
+        if arr is not None:
+            finite &= np.isfinite(arr).all(1)
     if not finite.all():
         out.append(rows_finding("error", "non-finite-pose", "NaN or infinite pose values", ~finite, ids))
+    if q is None:
+        return out
     norm = np.linalg.norm(q, axis=1)
     bad = finite & (np.abs(norm - 1.0) > UNIT_TOL)
     if bad.any():
@@ -90,31 +146,6 @@ def check_frames(frames: pa.Table) -> list[Finding]:
     if neg.any():
         out.append(rows_finding("error", "non-canonical-quaternion", "quaternion with w < 0 (not canonical)",
                                  neg, ids))
-    if pc.count_distinct(frames.column("image_id")).as_py() != frames.num_rows:
-        counts = pc.value_counts(frames.column("image_id"))
-        dup_vals = [v["values"].as_py() for v in counts if v["counts"].as_py() > 1]
-        dup_rows = np.flatnonzero(np.isin(ids, dup_vals))
-        out.append(rows_finding("error", "duplicate-image-id", "duplicate image_id", dup_rows, ids))
-    for name, lo, hi in (("lat", -90.0, 90.0), ("lon", -180.0, 180.0), ("geo_height", -np.inf, np.inf)):
-        col = frames.column(name)
-        v = col.to_numpy(zero_copy_only=False).astype(float)
-        have = ~col.is_null().to_numpy(zero_copy_only=False)  # null = not geo-referenced; NaN = broken
-        bad = have & ~((v >= lo) & (v <= hi))
-        if bad.any():
-            out.append(rows_finding("error", f"bad-{name}", f"{name} not finite or outside [{lo}, {hi}]", bad,
-                                    ids))
-    out += _name_findings(frames, ids)
-    for name in ("image_path", "depth_path"):
-        vals = frames.column(name).to_numpy(zero_copy_only=False)
-        bad = np.array([v is not None and path_escapes(v) for v in vals], dtype=bool) if len(vals) else vals
-        if bad.any():
-            out.append(rows_finding("error", f"{name.replace('_', '-')}-outside",
-                                    f"{name} not a relative path inside the dataset folder", bad, ids))
-    for name in ("width", "height"):
-        v = frames.column(name).to_numpy(zero_copy_only=False).astype(float)
-        bad = ~np.isnan(v) & (v <= 0)
-        if bad.any():
-            out.append(rows_finding("error", f"bad-{name}", f"non-positive image {name}", bad, ids))
     return out
 
 
@@ -142,22 +173,41 @@ def _bad_names(col: pa.ChunkedArray, component: bool, may_be_empty: bool) -> np.
     return out[enc.indices.to_numpy(zero_copy_only=False)] if enc is not None else out
 
 
-def _name_findings(frames: pa.Table, ids: np.ndarray) -> list[Finding]:
+def _name_findings(frames: pa.Table, ids: np.ndarray, have: set[str]) -> list[Finding]:
     out = []
-    same = frames.column("location_id").equals(frames.column("image_id"))  # one image per location: check once
+    same = "location_id" in have and frames.column("location_id").equals(frames.column("image_id"))
     for name, component, empty in (("scene", True, False), ("camera_id", True, False), ("sequence", True, True),
                                    ("image_id", False, False), ("location_id", False, False)):
-        if name == "location_id" and same:
+        if name not in have or (name == "location_id" and same):  # one image per location: checked once
             continue
         bad = _bad_names(frames.column(name), component, empty)
         if bad.any():
             out.append(rows_finding("error", f"bad-{name.replace('_', '-')}", f"{name} that is not a safe name "
                                     "(empty, '..', '/' at an end, control characters or too long)", bad, ids))
+    if "source_split" not in have:
+        return out
     src = frames.column("source_split")
     odd = pc.and_kleene(pc.invert(pc.is_in(src, value_set=pa.array(list(SPLIT_NAMES)))), pc.is_valid(src))
     if pc.any(odd).as_py():
         out.append(rows_finding("error", "bad-source-split", f"source_split other than {', '.join(SPLIT_NAMES)}",
                                 odd.to_numpy(zero_copy_only=False).astype(bool), ids))
+    return out
+
+
+_MAYBE_ESCAPING = r"(^|/)\.\.?(/|$)|^/|\x00"  # a '.' or '..' component, absolute, or NUL: look closer
+
+
+def paths_escaping(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
+    """``path_escapes`` of every non-null value, as a bool array; only values with a '.' or '..' component,
+    a leading '/', a NUL or nothing at all are looked at one by one (the others cannot escape)."""
+    if not len(col):
+        return np.zeros(0, dtype=bool)
+    suspect = pc.or_(pc.match_substring_regex(col, _MAYBE_ESCAPING), pc.equal(pc.binary_length(col), 0))
+    rows = np.flatnonzero(pc.fill_null(suspect, False).to_numpy(zero_copy_only=False))
+    out = np.zeros(len(col), dtype=bool)
+    if len(rows):
+        vals = pc.take(col, pa.array(rows)).to_pylist()
+        out[rows] = [path_escapes(v) for v in vals]
     return out
 
 

@@ -169,8 +169,13 @@ def build_frames(columns: dict[str, Any], n: int | None = None) -> pa.Table:
 def pose_arrays(frames: pa.Table) -> tuple[np.ndarray, np.ndarray]:
     """(N, 4) quaternions and (N, 3) centres of a frame table, as float64 numpy arrays (no copy of values)."""
     q = frames.column("world_from_cam_q").combine_chunks().flatten().to_numpy(zero_copy_only=False)
+    return q.reshape(-1, 4), centre_array(frames)
+
+
+def centre_array(frames: pa.Table) -> np.ndarray:
+    """(N, 3) camera centres (world_from_cam_t) as float64 numpy; needs no other column."""
     t = frames.column("world_from_cam_t").combine_chunks().flatten().to_numpy(zero_copy_only=False)
-    return q.reshape(-1, 4), t.reshape(-1, 3)
+    return t.reshape(-1, 3)
 
 
 def column_array(frames: pa.Table, name: str) -> np.ndarray:

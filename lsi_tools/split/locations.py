@@ -14,7 +14,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 from scipy.spatial import cKDTree
 
-from lsi_tools.core.schema import pose_arrays
+from lsi_tools.core.schema import centre_array
 
 FLOOR_DZ = 2.0        # m: beyond this height difference two locations are on different floors
 _K = 16               # neighbours examined per point at first (more only where other floors crowd them out)
@@ -33,7 +33,7 @@ def locations(frames: pa.Table) -> Locations:
     enc = pc.dictionary_encode(frames.column("location_id")).combine_chunks()
     ids = enc.dictionary.to_numpy(zero_copy_only=False)
     row_loc = enc.indices.to_numpy(zero_copy_only=False).astype(np.int64)
-    _, t = pose_arrays(frames)
+    t = centre_array(frames)
     counts = np.bincount(row_loc, minlength=len(ids)).astype(float)
     centre = np.stack([np.bincount(row_loc, weights=t[:, k], minlength=len(ids)) for k in range(3)], 1)
     return Locations(ids, row_loc, centre / counts[:, None])
