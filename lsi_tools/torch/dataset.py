@@ -15,9 +15,9 @@ Pose statistics (``stats``) always come from the split's ``train`` images, which
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 import pyarrow as pa
@@ -25,9 +25,9 @@ import pyarrow.compute as pc
 import torch
 
 from lsi_tools.core.checked import open_dataset, open_split
-from lsi_tools.core.errors import LsiError
+from lsi_tools.core.errors import LsiError, UsageError
 from lsi_tools.core.io import FRAMES
-from lsi_tools.core.schema import pose_arrays
+from lsi_tools.core.schema import centre_array, pose_arrays
 from lsi_tools.torch.decode import read_rgb, resize_short, upright
 from lsi_tools.torch.prepare import cached_path, relative_inside
 
@@ -36,44 +36,135 @@ _ONE_FOCAL = {"SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "SIMPLE_RADIAL_FISHEY
 _TWO_FOCAL = {"PINHOLE", "OPENCV", "OPENCV_FISHEYE", "FULL_OPENCV", "FOV", "THIN_PRISM_FISHEYE"}
 
 
-def select_split(frames: pa.Table, split_table: pa.Table, parts: Sequence[str]) -> np.ndarray:
-    """Row indices into ``frames`` of the images whose split label is in ``parts`` (in frames order)."""
-    labels = split_table.filter(pc.is_in(split_table.column("split"), value_set=pa.array(list(parts))))
-    rows = pc.index_in(labels.column("image_id"), value_set=frames.column("image_id"))
+# The frame columns a PoseDataset reads (open_dataset(columns=...) checks exactly these).
+DATASET_COLUMNS = ("image_id", "image_path", "world_from_cam_q", "world_from_cam_t", "camera_model", "params",
+                   "width", "height", "upright_quarter_turns")
+
+
+class StringColumn(Sequence[str]):
+    """Read-only strings held in one Arrow array (one buffer of bytes and one of offsets): indexing gives a
+    ``str``, an index array or slice another ``StringColumn``; ``tolist()`` and ``np.asarray`` as for a numpy
+    object array. No Python object per row is kept, so forked DataLoader workers share the pages."""
+
+    __slots__ = ("_a",)
+
+    def __init__(self, values: pa.Array | pa.ChunkedArray) -> None:
+        self._a = values.combine_chunks() if isinstance(values, pa.ChunkedArray) else values
+
+    def __len__(self) -> int:
+        return len(self._a)
+
+    @overload
+    def __getitem__(self, index: int) -> str: ...
+
+    @overload
+    def __getitem__(self, index: slice | np.ndarray | Sequence[int]) -> StringColumn: ...
+
+    def __getitem__(self, index: Any) -> Any:
+        if isinstance(index, int | np.integer):
+            return self._a[int(index)].as_py()
+        if isinstance(index, slice):
+            return StringColumn(self._a.take(pa.array(np.arange(len(self._a))[index], pa.int64())))
+        idx = np.asarray(index)
+        if idx.dtype == bool:
+            idx = np.flatnonzero(idx)
+        return StringColumn(self._a.take(pa.array(idx.astype(np.int64))))
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._a.to_pylist())
+
+    def tolist(self) -> list[str]:
+        return self._a.to_pylist()
+
+    def arrow(self) -> pa.Array:
+        return self._a
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        return np.asarray(self._a.to_pylist(), dtype=object if dtype is None else dtype)
+
+    def __repr__(self) -> str:
+        return f"StringColumn({len(self)} strings)"
+
+
+def _split_rows(frames: pa.Table, split_table: pa.Table) -> np.ndarray:
+    """For every row of the split table, its row in ``frames`` (one hash lookup of all ids)."""
+    rows = pc.index_in(split_table.column("image_id"), value_set=frames.column("image_id"))
     if rows.null_count:
         raise LsiError(f"the split names {rows.null_count} image_id(s) that frames.parquet does not have "
                        "(was the dataset converted again after the split was made?)")
-    return np.sort(rows.to_numpy(zero_copy_only=False).astype(np.int64))
+    return rows.to_numpy(zero_copy_only=False).astype(np.int64)
+
+
+def _labelled(split_table: pa.Table, parts: Sequence[str]) -> np.ndarray:
+    return np.asarray(pc.is_in(split_table.column("split"), value_set=pa.array(list(parts))
+                               ).to_numpy(zero_copy_only=False), dtype=bool)
+
+
+def select_split(frames: pa.Table, split_table: pa.Table, parts: Sequence[str]) -> np.ndarray:
+    """Row indices into ``frames`` of the images whose split label is in ``parts`` (in frames order)."""
+    labels = split_table.filter(pc.is_in(split_table.column("split"), value_set=pa.array(list(parts))))
+    return np.sort(_split_rows(frames, labels))
+
+
+def _stats(t: np.ndarray) -> dict[str, Any]:
+    if len(t) == 0:
+        raise LsiError("the split has no 'train' images: pose statistics need them")
+    mean = t.mean(axis=0)
+    scale = float(np.sqrt(((t - mean) ** 2).sum(axis=1).mean()))
+    return {"t_mean": mean.tolist(), "t_std": t.std(axis=0).tolist(), "scale": scale if scale > 0 else 1.0,
+            "n_train": int(len(t))}
 
 
 def pose_stats(frames: pa.Table, split_table: pa.Table) -> dict[str, Any]:
     """Position statistics of the split's training images: mean centre, per-axis std and ``scale``, the
     RMS distance from the mean (one number, so normalising keeps distances isotropic)."""
-    rows = select_split(frames, split_table, ["train"])
-    if len(rows) == 0:
-        raise LsiError("the split has no 'train' images: pose statistics need them")
-    _, t = pose_arrays(frames.take(rows))
-    mean = t.mean(axis=0)
-    scale = float(np.sqrt(((t - mean) ** 2).sum(axis=1).mean()))
-    return {"t_mean": mean.tolist(), "t_std": t.std(axis=0).tolist(), "scale": scale if scale > 0 else 1.0,
-            "n_train": int(len(rows))}
+    return _stats(centre_array(frames)[select_split(frames, split_table, ["train"])])
+
+
+def pinhole_params(frames: pa.Table) -> np.ndarray:
+    """(N, 4) float64 (fx, fy, cx, cy) of every row from its COLMAP camera model and params; NaN where the
+    model is unknown, missing or not one whose params start with the focal length(s) and principal point."""
+    out = np.full((frames.num_rows, 4), np.nan)
+    models = pc.dictionary_encode(frames.column("camera_model")).combine_chunks()
+    params = frames.column("params").combine_chunks()
+    if not len(models):
+        return out
+    code = pc.fill_null(models.indices, -1).to_numpy(zero_copy_only=False)
+    lens = pc.fill_null(pc.list_value_length(params), 0).to_numpy(zero_copy_only=False)
+    starts = pc.fill_null(params.offsets.slice(0, len(params)), 0).to_numpy(zero_copy_only=False)
+    flat = np.asarray(params.values.to_numpy(zero_copy_only=False), dtype=np.float64)
+    for k, name in enumerate(models.dictionary.to_pylist()):
+        pick = [0, 0, 1, 2] if name in _ONE_FOCAL else [0, 1, 2, 3] if name in _TWO_FOCAL else None
+        need = 3 if name in _ONE_FOCAL else 4
+        rows = np.flatnonzero((code == k) & (lens >= need)) if pick is not None else np.zeros(0, np.int64)
+        if len(rows):
+            out[rows] = flat[starts[rows, None] + np.asarray(pick)[None, :]]
+    return out
 
 
 def intrinsics_matrices(models: Sequence[str | None], params: Sequence[Sequence[float] | None]) -> np.ndarray:
     """(N, 3, 3) pinhole matrices from COLMAP camera models and params; NaN where unknown."""
-    K = np.full((len(models), 3, 3), np.nan)
-    for i, (m, p) in enumerate(zip(models, params, strict=True)):
-        if p is None or m is None:
-            continue
-        if m in _ONE_FOCAL and len(p) >= 3:
-            fx = fy = p[0]
-            cx, cy = p[1], p[2]
-        elif m in _TWO_FOCAL and len(p) >= 4:
-            fx, fy, cx, cy = p[:4]
-        else:
-            continue
-        K[i] = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
+    table = pa.table({"camera_model": pa.array(list(models), pa.string()),
+                      "params": pa.array(list(params), pa.list_(pa.float64()))})
+    return _matrices(pinhole_params(table))
+
+
+def _matrices(f: np.ndarray) -> np.ndarray:
+    K = np.zeros((len(f), 3, 3))
+    K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2], K[:, 2, 2] = f[:, 0], f[:, 1], f[:, 2], f[:, 3], 1.0
+    K[~np.isfinite(f).all(1)] = np.nan
     return K
+
+
+def shard(rows: np.ndarray, rank: int | None, world_size: int | None) -> np.ndarray:
+    """The share of ``rows`` that ``DistributedSampler(shuffle=False)`` gives ``rank`` of ``world_size``: the
+    rows padded cyclically to a multiple of world_size, then every world_size-th from ``rank``."""
+    if rank is None and world_size is None:
+        return rows
+    if rank is None or world_size is None or world_size < 1 or not 0 <= rank < world_size:
+        raise UsageError(f"rank {rank} of world_size {world_size}: give both, with 0 <= rank < world_size")
+    total = -(-len(rows) // world_size) * world_size
+    return np.resize(rows, total)[rank::world_size]
 
 
 class PoseDataset(torch.utils.data.Dataset):
@@ -84,73 +175,93 @@ class PoseDataset(torch.utils.data.Dataset):
     reduced scale that still covers it (None decodes full size). ``upright`` applies each frame's
     ``upright_quarter_turns``. ``use_cache`` reads ``lsi prepare``'s images when they exist for
     ``decode_size`` (already upright and at that size). ``ids`` restricts the items to those image ids.
+
+    ``rank``/``world_size``: keep only this rank's share of the items, the one ``DistributedSampler(
+    shuffle=False)`` would give it (padded the same way, so every rank has the same length); shuffle it
+    with an ordinary sampler. ``stats`` still come from the whole split.
+
+    Everything per item is held in numpy or Arrow arrays (ids and paths as ``StringColumn``); only the
+    columns in ``DATASET_COLUMNS`` are read.
     """
 
     def __init__(self, root: str | Path, split_name: str, split: str | Sequence[str] = "train",
                  transform: Callable[[torch.Tensor], Any] | None = None,
                  target_transform: Callable[[dict[str, Any]], Any] | None = None, *,
                  decode_size: int | None = 256, upright: bool = True, use_cache: bool = True,
-                 ids: Sequence[str] | None = None) -> None:
+                 ids: Sequence[str] | None = None, rank: int | None = None, world_size: int | None = None) -> None:
         self.root = Path(root)
-        ds = open_dataset(self.root)
+        ds = open_dataset(self.root, DATASET_COLUMNS)
         split_table, self.split_info = open_split(ds, split_name)
         self.split_name = split_name
         self.parts = (split,) if isinstance(split, str) else tuple(split)
-        used = set(split_table.column("split").to_pylist())
+        used = set(pc.unique(split_table.column("split")).to_pylist())
         unknown = [p for p in self.parts if p not in used]
         if unknown:
             raise LsiError(f"split {split_name!r} has no {', '.join(map(repr, unknown))} images "
                            f"(its labels: {', '.join(sorted(used))})")
-        self.stats = pose_stats(ds.frames, split_table)
-        rows = select_split(ds.frames, split_table, self.parts)
+        at = _split_rows(ds.frames, split_table)
+        self.stats = _stats(centre_array(ds.frames)[at[_labelled(split_table, ["train"])]])
+        rows = np.sort(at[_labelled(split_table, self.parts)])
+        del at, split_table
         if ids is not None:
             wanted = pc.is_in(ds.frames.column("image_id").take(pa.array(rows)), value_set=pa.array(list(ids)))
             rows = rows[wanted.to_numpy(zero_copy_only=False)]
         if len(rows) == 0:
             raise LsiError(f"split {split_name!r}: no images left for {', '.join(self.parts)} with the given ids")
-        self._init_rows(ds.frames.take(pa.array(rows, pa.int64())))
+        self._init_rows(ds.frames, shard(rows, rank, world_size))
         self.transform, self.target_transform = transform, target_transform
         self.decode_size, self.upright, self.use_cache = decode_size, upright, use_cache
 
-    def _init_rows(self, frames: pa.Table) -> None:
+    def _init_rows(self, frames: pa.Table, rows: np.ndarray) -> None:
         where = self.root / FRAMES
-        self.image_ids = np.asarray(frames.column("image_id").to_pylist(), dtype=object)
-        paths = frames.column("image_path").to_pylist()
-        missing = [i for i, p in enumerate(paths) if p is None]
-        if missing:
-            raise LsiError(f"{where}: {len(missing)} of {len(paths)} selected frames have no image_path "
-                           f"(a poses-only dataset?), e.g. {self.image_ids[missing[0]]!r}")
-        self.image_paths = np.asarray([relative_inside(p, where, i) for p, i in
-                                       zip(paths, self.image_ids, strict=True)], dtype=object)
-        self.q, self.t = pose_arrays(frames)
-        self.K = intrinsics_matrices(frames.column("camera_model").to_pylist(), frames.column("params").to_pylist())
-        w = frames.column("width").to_numpy(zero_copy_only=False)
-        h = frames.column("height").to_numpy(zero_copy_only=False)
+        take = pa.array(rows, pa.int64())
+        self.image_ids = StringColumn(frames.column("image_id").take(take))
+        paths = frames.column("image_path").take(take)
+        if paths.null_count:
+            first = int(np.flatnonzero(paths.is_null().to_numpy(zero_copy_only=False))[0])
+            raise LsiError(f"{where}: {paths.null_count} of {len(paths)} selected frames have no image_path "
+                           f"(a poses-only dataset?), e.g. {self.image_ids[first]!r}")
+        self.image_paths = StringColumn(paths)  # checked inside the folder by open_dataset; normalised per item
+        q, t = pose_arrays(frames)
+        self.q, self.t = q[rows], t[rows]
+        self.pinhole = pinhole_params(frames.select(["camera_model", "params"]).take(take))
+        w = frames.column("width").take(take).to_numpy(zero_copy_only=False)
+        h = frames.column("height").take(take).to_numpy(zero_copy_only=False)
         self.sizes = np.stack([np.nan_to_num(np.asarray(w, float), nan=-1),
-                               np.nan_to_num(np.asarray(h, float), nan=-1)], 1).astype(np.int64)
-        turns = frames.column("upright_quarter_turns").to_numpy(zero_copy_only=False)
-        self.quarter_turns = np.nan_to_num(np.asarray(turns, float), nan=0).astype(np.int64)
+                               np.nan_to_num(np.asarray(h, float), nan=-1)], 1).astype(np.int32)
+        turns = frames.column("upright_quarter_turns").take(take)
+        self.quarter_turns = np.asarray(pc.fill_null(turns, 0).to_numpy(zero_copy_only=False), np.int8)
+
+    @property
+    def K(self) -> np.ndarray:
+        """(N, 3, 3) pinhole matrices of every item (built on each access; ``target`` builds one)."""
+        return _matrices(self.pinhole)
 
     def __len__(self) -> int:
         return len(self.image_ids)
 
+    def image_path(self, index: int) -> str:
+        """The item's image path relative to the dataset folder, normalised."""
+        return relative_inside(self.image_paths[index], self.root / FRAMES, self.image_ids[index])
+
     def load_image(self, index: int) -> np.ndarray:
         """(H, W, 3) uint8 RGB, upright if requested, at least ``decode_size`` on the shorter side."""
         k = int(self.quarter_turns[index]) if self.upright else 0
+        rel = self.image_path(index)
         if self.use_cache and self.decode_size is not None:
-            cached = cached_path(self.root, self.decode_size, self.image_paths[index])
+            cached = cached_path(self.root, self.decode_size, rel)
             if cached.is_file():
                 img = read_rgb(cached)  # stored upright: undo the turn if the caller wants stored pixels
                 return img if self.upright else upright(img, -int(self.quarter_turns[index]))
         w, h = self.sizes[index]
         size = (int(w), int(h)) if w > 0 and h > 0 else None
-        path = self.root / self.image_paths[index]
+        path = self.root / rel
         if self.decode_size is None:
             return upright(read_rgb(path), k)
         return upright(read_rgb(path, self.decode_size, size), k)
 
     def target(self, index: int) -> dict[str, Any]:
-        K = self.K[index]
+        K = _matrices(self.pinhole[index:index + 1])[0]
         return {"t": torch.from_numpy(self.t[index].copy()), "q": torch.from_numpy(self.q[index].copy()),
                 "K": torch.from_numpy(K.copy()), "has_K": bool(np.isfinite(K).all()),
                 "image_id": str(self.image_ids[index]), "index": int(index)}

@@ -124,7 +124,8 @@ def cached_features(root: str | Path, split_name: str, parts: Sequence[str], vie
         feats = extract_features(sub, backbone(), views, crop, seed, workers=workers, on_image=on_image)
         known.update(zip(sub.image_ids.tolist(), feats, strict=True))
         _save(path, known)
-    return ds.image_ids, np.stack([known[i] for i in ds.image_ids.tolist()])
+    order = ds.image_ids.tolist()
+    return np.asarray(order, dtype=object), np.stack([known[i] for i in order])
 
 
 def _save(path: Path, feats: dict[str, np.ndarray]) -> None:
