@@ -16,9 +16,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
-from lsi_tools.core.checks import check_frames, check_manifest, check_split_table
+from lsi_tools.core.checks import check_frames, check_manifest, split_rows
 from lsi_tools.core.errors import LsiError, ValidationError
 from lsi_tools.core.intrinsics import check_intrinsics
 from lsi_tools.core.io import FRAMES, Dataset, file_sha256, read_dataset, read_split
@@ -56,10 +57,16 @@ def open_dataset(root: str | Path, columns: Sequence[str] | None = None) -> Data
 
 def open_split(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any]]:
     """Split ``name`` of ``ds``: refused if foreign, broken, naming unknown images, or made for other frames."""
+    table, info, _ = open_split_rows(ds, name)
+    return table, info
+
+
+def open_split_rows(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any], np.ndarray]:
+    """``open_split`` and, from the same lookup, the row in ``ds.frames`` of every split row."""
     table, info = read_split(ds.root, name)
     where = f"{ds.root}/splits/{name}.parquet"
-    problems = check_split_table(table, ds.frames)
-    if problems:
+    problems, rows = split_rows(table, ds.frames)
+    if problems or rows is None:
         raise ValidationError([f"{where}: {p}" for p in problems])
     if not isinstance(info, dict) or info.get("name") != name:
         raise LsiError(f"{where}: not a split lsi wrote (no lsi_split metadata naming it {name!r}); make it with "
@@ -69,4 +76,4 @@ def open_split(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any]]:
         raise LsiError(f"{where}: made for another frames.parquet than the one in {ds.root} (converted again "
                        f"since?); make the split again with 'lsi split {ds.root} --name {name} ...'")
     log.info("read %s: %d images (checked)", where, table.num_rows)
-    return table, info
+    return table, info, rows

@@ -17,6 +17,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from lsi_tools.core.columns import StringColumn
 from lsi_tools.core.schema import (
     COLUMNS_BY_NAME,
     FRAME_COLUMNS,
@@ -40,7 +41,7 @@ class Finding:
         return {"level": self.level, "code": self.code, "message": self.message, "rows": list(self.rows)}
 
 
-def rows_finding(level: str, code: str, what: str, rows: np.ndarray, ids: np.ndarray,
+def rows_finding(level: str, code: str, what: str, rows: np.ndarray, ids: np.ndarray | StringColumn,
                   detail: list[str] | None = None) -> Finding:
     rows = np.flatnonzero(rows) if rows.dtype == bool else rows
     parts = []
@@ -84,12 +85,13 @@ def check_frames(frames: pa.Table, columns: Sequence[str] | None = None) -> list
     if any(f.level == "error" for f in out):
         return out  # the value checks below assume the schema holds
     have = set(frames.column_names) if columns is None else set(columns) & set(frames.column_names)
-    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
+    ids = StringColumn(frames.column("image_id"))  # strings made only for the rows a message names
     out += _pose_findings(frames, have, ids)
-    if pc.count_distinct(frames.column("image_id")).as_py() != frames.num_rows:
+    if len(pc.unique(frames.column("image_id"))) != frames.num_rows:  # unique: twice as fast as count_distinct
         counts = pc.value_counts(frames.column("image_id"))
         dup_vals = [v["values"].as_py() for v in counts if v["counts"].as_py() > 1]
-        dup_rows = np.flatnonzero(np.isin(ids, dup_vals))
+        dup_rows = np.flatnonzero(pc.is_in(frames.column("image_id"), value_set=pa.array(dup_vals, pa.string()))
+                                  .to_numpy(zero_copy_only=False))
         out.append(rows_finding("error", "duplicate-image-id", "duplicate image_id", dup_rows, ids))
     for name, lo, hi in (("lat", -90.0, 90.0), ("lon", -180.0, 180.0), ("geo_height", -np.inf, np.inf)):
         if name not in have:
@@ -119,16 +121,14 @@ def check_frames(frames: pa.Table, columns: Sequence[str] | None = None) -> list
     return out
 
 
-def _pose_findings(frames: pa.Table, have: set[str], ids: np.ndarray) -> list[Finding]:
+def _pose_findings(frames: pa.Table, have: set[str], ids: StringColumn) -> list[Finding]:
     """Finite values in the pose columns present; unit, canonical quaternions."""
     out = []
     q = t = None
     if "world_from_cam_q" in have:
-        q = np.asarray(pc.list_flatten(frames.column("world_from_cam_q")).to_numpy(zero_copy_only=False)
-                       ).reshape(-1, 4)
+        q = frames.column("world_from_cam_q").combine_chunks().flatten().to_numpy(zero_copy_only=False).reshape(-1, 4)
     if "world_from_cam_t" in have:
-        t = np.asarray(pc.list_flatten(frames.column("world_from_cam_t")).to_numpy(zero_copy_only=False)
-                       ).reshape(-1, 3)
+        t = frames.column("world_from_cam_t").combine_chunks().flatten().to_numpy(zero_copy_only=False).reshape(-1, 3)
     finite = np.ones(frames.num_rows, dtype=bool)
     for arr in (q, t):
         if arr is not None:
@@ -173,7 +173,7 @@ def _bad_names(col: pa.ChunkedArray, component: bool, may_be_empty: bool) -> np.
     return out[enc.indices.to_numpy(zero_copy_only=False)] if enc is not None else out
 
 
-def _name_findings(frames: pa.Table, ids: np.ndarray, have: set[str]) -> list[Finding]:
+def _name_findings(frames: pa.Table, ids: StringColumn, have: set[str]) -> list[Finding]:
     out = []
     same = "location_id" in have and frames.column("location_id").equals(frames.column("image_id"))
     for name, component, empty in (("scene", True, False), ("camera_id", True, False), ("sequence", True, True),
@@ -194,15 +194,15 @@ def _name_findings(frames: pa.Table, ids: np.ndarray, have: set[str]) -> list[Fi
     return out
 
 
-_MAYBE_ESCAPING = r"(^|/)\.\.?(/|$)|^/|\x00"  # a '.' or '..' component, absolute, or NUL: look closer
-
-
 def paths_escaping(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
-    """``path_escapes`` of every non-null value, as a bool array; only values with a '.' or '..' component,
-    a leading '/', a NUL or nothing at all are looked at one by one (the others cannot escape)."""
+    """``path_escapes`` of every non-null value, as a bool array. Only values that could escape are looked at
+    one by one: empty, starting with '.' or '/', holding '/.' (a '.' or '..' component) or a NUL."""
     if not len(col):
         return np.zeros(0, dtype=bool)
-    suspect = pc.or_(pc.match_substring_regex(col, _MAYBE_ESCAPING), pc.equal(pc.binary_length(col), 0))
+    suspect = pc.equal(pc.binary_length(col), 0)
+    for test in (pc.starts_with(col, "."), pc.starts_with(col, "/"), pc.match_substring(col, "/."),
+                 pc.match_substring(col, "\x00")):
+        suspect = pc.or_(suspect, test)
     rows = np.flatnonzero(pc.fill_null(suspect, False).to_numpy(zero_copy_only=False))
     out = np.zeros(len(col), dtype=bool)
     if len(rows):
@@ -245,25 +245,38 @@ def check_manifest(manifest: Any) -> list[Finding]:
 
 def check_split_table(table: pa.Table, frames: pa.Table | None) -> list[str]:
     """A split table: string columns image_id and split, unique ids, known labels, ids that are frames."""
+    return split_rows(table, frames)[0]
+
+
+def split_rows(table: pa.Table, frames: pa.Table | None) -> tuple[list[str], np.ndarray | None]:
+    """``check_split_table``'s problems and, when there are none and ``frames`` is given, the row in ``frames``
+    of every split row (one hash lookup serves both: with every id found, a repeated id is a repeated row)."""
     for col in ("image_id", "split"):
         if col not in table.column_names:
-            return [f"no column {col!r} (columns: {', '.join(table.column_names) or 'none'}): not an lsi split"]
+            return [f"no column {col!r} (columns: {', '.join(table.column_names) or 'none'}): not an lsi split"], None
         if not pa.types.is_string(table.schema.field(col).type) and not pa.types.is_large_string(
                 table.schema.field(col).type):
-            return [f"column {col!r} has type {table.schema.field(col).type}, expected string"]
+            return [f"column {col!r} has type {table.schema.field(col).type}, expected string"], None
         if table.column(col).null_count:
-            return [f"column {col!r} has {table.column(col).null_count} null value(s)"]
+            return [f"column {col!r} has {table.column(col).null_count} null value(s)"], None
     problems = []
     ids = table.column("image_id")
-    if len(pc.unique(ids)) != len(ids):
+    rows = missing = None
+    if frames is not None:
+        at = pc.index_in(ids, value_set=frames.column("image_id"))
+        missing = at.null_count
+        if not missing:
+            rows = at.to_numpy(zero_copy_only=False).astype(np.int64)
+    if rows is not None:
+        repeated = len(rows) > 0 and int(np.bincount(rows).max()) > 1
+    else:
+        repeated = len(pc.unique(ids)) != len(ids)
+    if repeated:
         problems.append("an image_id appears more than once")
     values = set(pc.unique(table.column("split")).to_pylist())
     bad = values - set(SPLIT_NAMES)
     if bad:
         problems.append(f"unknown split values {sorted(bad)} (expected {', '.join(SPLIT_NAMES)})")
-    if frames is not None:
-        known = pc.is_in(ids, value_set=frames.column("image_id"))
-        missing = len(ids) - pc.sum(known).as_py() if len(ids) else 0
-        if missing:
-            problems.append(f"{missing} image_id(s) are not in frames.parquet")
-    return problems
+    if missing:
+        problems.append(f"{missing} image_id(s) are not in frames.parquet")
+    return problems, rows if not problems else None

@@ -9,6 +9,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from lsi_tools.core.checks import MAX_LISTED, Finding, rows_finding
+from lsi_tools.core.columns import StringColumn
 
 _MODELS = {  # COLMAP camera model -> (number of params, number of focal lengths); cx, cy follow the focals
     "SIMPLE_PINHOLE": (3, 1), "PINHOLE": (4, 2), "SIMPLE_RADIAL": (4, 1), "SIMPLE_RADIAL_FISHEYE": (4, 1),
@@ -23,17 +24,20 @@ def _padded_params(frames: pa.Table) -> tuple[np.ndarray, np.ndarray]:
     params = frames.column("params").combine_chunks()
     lens = pc.fill_null(pc.list_value_length(params), 0).to_numpy(zero_copy_only=False).astype(np.int64)
     flat = params.flatten().to_numpy(zero_copy_only=False).astype(np.float64)  # null lists hold no values
-    mat = np.full((len(lens), max(int(lens.max(initial=0)), 2)), np.nan)
+    longest = int(lens.max(initial=0))
+    mat = np.full((len(lens), max(longest, 2)), np.nan)
     starts = np.cumsum(lens) - lens
-    mat[np.repeat(np.arange(len(lens)), lens), np.arange(len(flat)) - np.repeat(starts, lens)] = flat
+    for j in range(longest):  # column by column: no index arrays as long as all the values together
+        rows = np.flatnonzero(lens > j)
+        mat[rows, j] = flat[starts[rows] + j]
     return mat, lens
 
 
 def check_intrinsics(frames: pa.Table) -> list[Finding]:
     """camera_model, params and size must agree: param count, positive focals, principal point inside."""
-    model = frames.column("camera_model").to_numpy(zero_copy_only=False)
+    model = StringColumn(frames.column("camera_model"))  # strings made only for the rows a message names
     has_p = ~frames.column("params").is_null().to_numpy(zero_copy_only=False)
-    has = (model != None) | has_p  # noqa: E711 (element-wise test for missing strings)
+    has = pc.is_valid(frames.column("camera_model")).to_numpy(zero_copy_only=False) | has_p
     if not has.any():
         return []
     p, lens = _padded_params(frames)
@@ -53,7 +57,7 @@ def check_intrinsics(frames: pa.Table) -> list[Finding]:
     r = np.arange(len(p))
     cx, cy = p[r, np.minimum(nf, p.shape[1] - 2)], p[r, np.minimum(nf + 1, p.shape[1] - 1)]
     pp = ok & ~focal & ~((cx > 0) & (cx < w) & (cy > 0) & (cy < h))  # NaN size fails the test too
-    ids = frames.column("image_id").to_numpy(zero_copy_only=False)
+    ids = StringColumn(frames.column("image_id"))
     detail = {  # text only for the rows that get listed
         "unknown-camera-model": lambda i: f"model {model[i]!r}",
         "params-count": lambda i: f"{model[i]} needs {n_exp[i]} params, found {lens[i]}",

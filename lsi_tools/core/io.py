@@ -209,14 +209,15 @@ def _read_parquet(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
     """A Parquet file's table (or those of its columns), memory-mapped and fully validated (Parquet does not
     check that strings are UTF-8 on reading)."""
     try:
-        if columns is not None:
-            columns = list(dict.fromkeys(columns))
-            have = set(pq.read_schema(path, memory_map=True).names)
-            missing = [c for c in columns if c not in have]
-            if missing:
-                raise SourceLayoutError(path, None, f"a table with column(s) {', '.join(map(repr, missing))}",
-                                        f"none of that name ({len(have)} other columns)")
-        table = pq.read_table(path, columns=columns, memory_map=True)
+        with pq.ParquetFile(path, memory_map=True) as pf:  # the file reader alone: no dataset layer to import
+            if columns is not None:
+                columns = list(dict.fromkeys(columns))
+                have = set(pf.schema_arrow.names)
+                missing = [c for c in columns if c not in have]
+                if missing:
+                    raise SourceLayoutError(path, None, f"a table with column(s) {', '.join(map(repr, missing))}",
+                                            f"none of that name ({len(have)} other columns)")
+            table = pf.read(columns=columns)
         table.validate(full=True)
         return table
     except (pa.ArrowException, OSError, ValueError, TypeError, KeyError, IndexError) as e:

@@ -15,19 +15,20 @@ Pose statistics (``stats``) always come from the split's ``train`` images, which
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, overload
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import torch
 
-from lsi_tools.core.checked import open_dataset, open_split
+from lsi_tools.core.checked import open_dataset, open_split_rows
+from lsi_tools.core.columns import StringColumn
 from lsi_tools.core.errors import LsiError, UsageError
 from lsi_tools.core.io import FRAMES
-from lsi_tools.core.schema import centre_array, pose_arrays
+from lsi_tools.core.schema import centre_array
 from lsi_tools.torch.decode import read_rgb, resize_short, upright
 from lsi_tools.torch.prepare import cached_path, relative_inside
 
@@ -39,51 +40,6 @@ _TWO_FOCAL = {"PINHOLE", "OPENCV", "OPENCV_FISHEYE", "FULL_OPENCV", "FOV", "THIN
 # The frame columns a PoseDataset reads (open_dataset(columns=...) checks exactly these).
 DATASET_COLUMNS = ("image_id", "image_path", "world_from_cam_q", "world_from_cam_t", "camera_model", "params",
                    "width", "height", "upright_quarter_turns")
-
-
-class StringColumn(Sequence[str]):
-    """Read-only strings held in one Arrow array (one buffer of bytes and one of offsets): indexing gives a
-    ``str``, an index array or slice another ``StringColumn``; ``tolist()`` and ``np.asarray`` as for a numpy
-    object array. No Python object per row is kept, so forked DataLoader workers share the pages."""
-
-    __slots__ = ("_a",)
-
-    def __init__(self, values: pa.Array | pa.ChunkedArray) -> None:
-        self._a = values.combine_chunks() if isinstance(values, pa.ChunkedArray) else values
-
-    def __len__(self) -> int:
-        return len(self._a)
-
-    @overload
-    def __getitem__(self, index: int) -> str: ...
-
-    @overload
-    def __getitem__(self, index: slice | np.ndarray | Sequence[int]) -> StringColumn: ...
-
-    def __getitem__(self, index: Any) -> Any:
-        if isinstance(index, int | np.integer):
-            return self._a[int(index)].as_py()
-        if isinstance(index, slice):
-            return StringColumn(self._a.take(pa.array(np.arange(len(self._a))[index], pa.int64())))
-        idx = np.asarray(index)
-        if idx.dtype == bool:
-            idx = np.flatnonzero(idx)
-        return StringColumn(self._a.take(pa.array(idx.astype(np.int64))))
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._a.to_pylist())
-
-    def tolist(self) -> list[str]:
-        return self._a.to_pylist()
-
-    def arrow(self) -> pa.Array:
-        return self._a
-
-    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
-        return np.asarray(self._a.to_pylist(), dtype=object if dtype is None else dtype)
-
-    def __repr__(self) -> str:
-        return f"StringColumn({len(self)} strings)"
 
 
 def _split_rows(frames: pa.Table, split_table: pa.Table) -> np.ndarray:
@@ -191,7 +147,7 @@ class PoseDataset(torch.utils.data.Dataset):
                  ids: Sequence[str] | None = None, rank: int | None = None, world_size: int | None = None) -> None:
         self.root = Path(root)
         ds = open_dataset(self.root, DATASET_COLUMNS)
-        split_table, self.split_info = open_split(ds, split_name)
+        split_table, self.split_info, at = open_split_rows(ds, split_name)
         self.split_name = split_name
         self.parts = (split,) if isinstance(split, str) else tuple(split)
         used = set(pc.unique(split_table.column("split")).to_pylist())
@@ -199,7 +155,6 @@ class PoseDataset(torch.utils.data.Dataset):
         if unknown:
             raise LsiError(f"split {split_name!r} has no {', '.join(map(repr, unknown))} images "
                            f"(its labels: {', '.join(sorted(used))})")
-        at = _split_rows(ds.frames, split_table)
         self.stats = _stats(centre_array(ds.frames)[at[_labelled(split_table, ["train"])]])
         rows = np.sort(at[_labelled(split_table, self.parts)])
         del at, split_table
@@ -208,28 +163,35 @@ class PoseDataset(torch.utils.data.Dataset):
             rows = rows[wanted.to_numpy(zero_copy_only=False)]
         if len(rows) == 0:
             raise LsiError(f"split {split_name!r}: no images left for {', '.join(self.parts)} with the given ids")
-        self._init_rows(ds.frames, shard(rows, rank, world_size))
+        columns = {name: ds.frames.column(name) for name in DATASET_COLUMNS}
+        del ds  # from here on each column is freed as soon as its rows are taken
+        self._init_rows(columns, shard(rows, rank, world_size))
         self.transform, self.target_transform = transform, target_transform
         self.decode_size, self.upright, self.use_cache = decode_size, upright, use_cache
 
-    def _init_rows(self, frames: pa.Table, rows: np.ndarray) -> None:
+    def _init_rows(self, columns: dict[str, pa.ChunkedArray], rows: np.ndarray) -> None:
+        """Take ``rows`` of each column into the item arrays, dropping each source column once taken."""
         where = self.root / FRAMES
         take = pa.array(rows, pa.int64())
-        self.image_ids = StringColumn(frames.column("image_id").take(take))
-        paths = frames.column("image_path").take(take)
+
+        def taken(name: str) -> pa.Array:
+            return columns.pop(name).take(take).combine_chunks()
+
+        self.image_ids = StringColumn(taken("image_id"))
+        paths = taken("image_path")
         if paths.null_count:
             first = int(np.flatnonzero(paths.is_null().to_numpy(zero_copy_only=False))[0])
             raise LsiError(f"{where}: {paths.null_count} of {len(paths)} selected frames have no image_path "
                            f"(a poses-only dataset?), e.g. {self.image_ids[first]!r}")
         self.image_paths = StringColumn(paths)  # checked inside the folder by open_dataset; normalised per item
-        q, t = pose_arrays(frames)
-        self.q, self.t = q[rows], t[rows]
-        self.pinhole = pinhole_params(frames.select(["camera_model", "params"]).take(take))
-        w = frames.column("width").take(take).to_numpy(zero_copy_only=False)
-        h = frames.column("height").take(take).to_numpy(zero_copy_only=False)
+        self.q = np.asarray(taken("world_from_cam_q").flatten().to_numpy(zero_copy_only=False)).reshape(-1, 4)
+        self.t = np.asarray(taken("world_from_cam_t").flatten().to_numpy(zero_copy_only=False)).reshape(-1, 3)
+        self.pinhole = pinhole_params(pa.table({"camera_model": taken("camera_model"), "params": taken("params")}))
+        w = taken("width").to_numpy(zero_copy_only=False)
+        h = taken("height").to_numpy(zero_copy_only=False)
         self.sizes = np.stack([np.nan_to_num(np.asarray(w, float), nan=-1),
                                np.nan_to_num(np.asarray(h, float), nan=-1)], 1).astype(np.int32)
-        turns = frames.column("upright_quarter_turns").take(take)
+        turns = taken("upright_quarter_turns")
         self.quarter_turns = np.asarray(pc.fill_null(turns, 0).to_numpy(zero_copy_only=False), np.int8)
 
     @property
