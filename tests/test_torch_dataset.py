@@ -193,3 +193,37 @@ def test_unknown_or_empty_selection_is_an_error(tmp_path):
         PoseDataset(root, "s", "val")  # lsi split writes train/test/buffer
     with pytest.raises(LsiError, match="no images left"):
         PoseDataset(root, "s", "train", ids=["not-an-id"])
+
+
+def test_a_rank_holds_the_share_distributed_sampler_gives_it(tmp_path):
+    from torch.utils.data.distributed import DistributedSampler
+
+    from lsi_tools.core.errors import UsageError
+
+    root = image_dataset(tmp_path, ["train"] * 7 + ["test"] * 2, h=8, w=8)
+    full = PoseDataset(root, "s", "train", decode_size=None)
+    for ws in (2, 3, 8):
+        shares = []
+        for r in range(ws):
+            part = PoseDataset(root, "s", "train", decode_size=None, rank=r, world_size=ws)
+            want = list(DistributedSampler(full, num_replicas=ws, rank=r, shuffle=False))
+            assert part.image_ids.tolist() == [full.image_ids[i] for i in want]
+            assert part.stats == full.stats  # statistics of the whole split on every rank
+            assert part.target(len(part) - 1)["t"].tolist() == full.target(want[-1])["t"].tolist()
+            shares += part.image_ids.tolist()
+        assert sorted(set(shares)) == sorted(full.image_ids.tolist()) and len(shares) == -(-7 // ws) * ws
+    for rank, ws in ((2, 2), (0, None), (-1, 2)):
+        with pytest.raises(UsageError, match="rank"):
+            PoseDataset(root, "s", "train", rank=rank, world_size=ws)
+
+
+def test_ids_and_paths_index_like_numpy_arrays(tmp_path):
+    root = image_dataset(tmp_path, LABELS)
+    ds = PoseDataset(root, "s", ["train", "test"])
+    ids = ds.image_ids
+    assert ids[0] == "s1/00000" and isinstance(ids[np.int64(1)], str) and len(ids) == 5
+    assert ids[1:3].tolist() == ["s1/00001", "s1/00002"] and ids[np.array([4, 0])].tolist() == ["s1/00005",
+                                                                                               "s1/00000"]
+    assert np.asarray(ids).dtype == object and list(ids) == ids.tolist()
+    assert [str(p) for p in ds.image_paths] == [f"images/0000{i}.png" for i in (0, 1, 2, 3, 5)]
+    assert ds.K.shape == (5, 3, 3) and ds.K[0].tolist() == ds.target(0)["K"].tolist()
