@@ -11,7 +11,8 @@ Each step runs in a child process of its own:
 - library steps (``read_dataset`` of every column, ``read_dataset(columns=["image_id", "world_from_cam_t"])``,
   ``PoseDataset`` over every row): the child imports first, then resets its peak counter
   (``/proc/self/clear_refs``), runs the step once and reports wall time, the RSS the result holds ("held")
-  and the peak above the post-import RSS ("peak added").
+  and the peak above the post-import RSS ("peak added"); ``cpu_seconds`` (user + system of the child) is
+  less disturbed than wall time on a shared machine.
 PoseDataset needs image paths: its dataset is the converted table with ``image_path = images/<image_id>.jpg``
 written by ``write_dataset`` (no image files; building the dataset opens none).
 
@@ -100,8 +101,8 @@ def run_child(cmd: list[str]) -> dict[str, Any]:
     _, status, ru = os.wait4(p.pid, 0)
     p.returncode = os.waitstatus_to_exitcode(status)
     wall = time.perf_counter() - t
-    res: dict[str, Any] = {"seconds": round(wall, 3), "peak_mib": round(ru.ru_maxrss / 1024, 1),
-                           "rc": p.returncode}
+    res: dict[str, Any] = {"seconds": round(wall, 3), "cpu_seconds": round(ru.ru_utime + ru.ru_stime, 3),
+                           "peak_mib": round(ru.ru_maxrss / 1024, 1), "rc": p.returncode}
     out, errs = b"".join(out_chunks).decode(errors="replace"), b"".join(err_chunks).decode(errors="replace")
     if p.returncode != 0:
         res["error"] = (errs or out).strip()[-400:]
