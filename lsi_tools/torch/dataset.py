@@ -166,6 +166,7 @@ class PoseDataset(torch.utils.data.Dataset):
         columns = {name: ds.frames.column(name) for name in DATASET_COLUMNS}
         del ds  # from here on each column is freed as soon as its rows are taken
         self._init_rows(columns, shard(rows, rank, world_size))
+        pa.default_memory_pool().release_unused()  # hand the reading's freed buffers back: a rank lives long
         self.transform, self.target_transform = transform, target_transform
         self.decode_size, self.upright, self.use_cache = decode_size, upright, use_cache
 
