@@ -39,6 +39,7 @@ HERE = Path(__file__).resolve().parent
 N_CAMS = 5
 RATE_HZ = 10
 T0_US = 1_700_000_000_000_000
+CHILD_CWD = Path("/")
 STEPS = ("convert", "layout", "split-random", "validate", "read-all", "read-columns", "posedataset")
 
 
@@ -77,11 +78,13 @@ def make_capture(work: Path, n_images: int) -> None:
     os.replace(work / "images.tmp", work / "images.txt")
 
 
-def run_child(cmd: list[str]) -> dict[str, Any]:
+def run_child(cmd: list[str], cwd: Path | None = None) -> dict[str, Any]:
     """Wall seconds and peak RSS (MiB) of one child, from its own rusage: the pipes are drained by hand so the
     child stays unreaped until ``os.wait4`` (Popen.communicate would reap it and lose the rusage)."""
     t = time.perf_counter()
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # cwd: ``python -m`` puts the working directory first on sys.path, ahead of PYTHONPATH: run the children
+    # where no lsi_tools lies, so PYTHONPATH decides which code is measured
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=cwd or CHILD_CWD)
     out_chunks, err_chunks = [], []
     assert p.stdout is not None and p.stderr is not None
     import selectors
