@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+SELF = str(Path(__file__).resolve())
 N_CAMS = 5
 RATE_HZ = 10
 T0_US = 1_700_000_000_000_000
@@ -238,13 +239,13 @@ def main() -> None:
         res["layout"] = layout(out)
         print(f"{'layout':14s} {json.dumps(res['layout'])}", flush=True)
     step("validate", lsi("validate", str(out), "--json", str(work / "report.json"), "--overwrite", "-q"))
-    step("read-all", [sys.executable, __file__, "--child", "read-all", str(out)])
-    step("read-columns", [sys.executable, __file__, "--child", "read-columns", str(out)])
+    step("read-all", [sys.executable, SELF, "--child", "read-all", str(out)])
+    step("read-columns", [sys.executable, SELF, "--child", "read-columns", str(out)])
     if "posedataset" not in args.skip:
-        res["with-paths"] = run_child([sys.executable, __file__, "--with-paths", str(out), str(posed)])
+        res["with-paths"] = run_child([sys.executable, SELF, "--with-paths", str(out), str(posed)])
         if "error" in res.get("with-paths", {}):
             print(res["with-paths"]["error"])
-        step("posedataset", [sys.executable, __file__, "--child", "posedataset", str(posed)])
+        step("posedataset", [sys.executable, SELF, "--child", "posedataset", str(posed)])
     res["load_at_end"] = os.getloadavg()[0]
     if args.json:
         args.json.write_text(json.dumps(res, indent=2) + "\n")
