@@ -2,7 +2,9 @@
 here, so a broken or foreign file is refused with its name before any work, never half-used.
 
 ``open_dataset`` = ``read_dataset`` + the manifest's keys and types + the frame table's schema and values
-(the same checks that make ``lsi validate`` fail). ``open_split`` = ``read_split`` + a split table of string
+(the same checks that make ``lsi validate`` fail). With ``columns`` it reads only those (and image_id, which
+every message names) and checks exactly what it read: their types and values, and the intrinsics when all
+of their columns are among them. ``open_split`` = ``read_split`` + a split table of string
 ids and known labels, every id a frame, and the frames.parquet it was made for (its recorded checksum).
 ``lsi validate`` itself reads without these checks: it reports them instead.
 """
@@ -10,12 +12,14 @@ ids and known labels, every id a frame, and the frames.parquet it was made for (
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
-from lsi_tools.core.checks import check_frames, check_manifest, check_split_table
+from lsi_tools.core.checks import check_frames, check_manifest, split_rows
 from lsi_tools.core.errors import LsiError, ValidationError
 from lsi_tools.core.intrinsics import check_intrinsics
 from lsi_tools.core.io import FRAMES, Dataset, file_sha256, read_dataset, read_split
@@ -23,13 +27,22 @@ from lsi_tools.core.io import FRAMES, Dataset, file_sha256, read_dataset, read_s
 log = logging.getLogger(__name__)
 
 
-def open_dataset(root: str | Path) -> Dataset:
-    """The dataset at ``root``, refused (ValidationError naming the folder) if its manifest or frames are broken."""
-    ds = read_dataset(root)
+INTRINSICS_COLUMNS = ("camera_model", "params", "width", "height")
+
+
+def open_dataset(root: str | Path, columns: Sequence[str] | None = None) -> Dataset:
+    """The dataset at ``root``, refused (ValidationError naming the folder) if its manifest or frames are broken.
+
+    ``columns``: read only these frame columns (plus image_id) and check only them.
+    """
+    if columns is not None:
+        columns = list(dict.fromkeys(["image_id", *columns]))
+    ds = read_dataset(root, columns)
     found = check_manifest(ds.manifest)
     if not any(f.level == "error" for f in found):
-        found += check_frames(ds.frames)
-        if not any(f.code in ("missing-column", "column-type") for f in found):
+        found += check_frames(ds.frames, columns)
+        if not any(f.code in ("missing-column", "column-type") for f in found) and (
+                columns is None or set(INTRINSICS_COLUMNS) <= set(columns)):
             found += check_intrinsics(ds.frames)
     problems = [f.message for f in found if f.level == "error"]
     if not problems and not ds.frames.num_rows:
@@ -38,16 +51,22 @@ def open_dataset(root: str | Path) -> Dataset:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise LsiError(f"{ds.root}: not a valid dataset: {problems[0]}{more}; 'lsi validate {ds.root}' lists "
                        "every problem")
-    log.info("read %s: %d frames (checked)", ds.root, ds.frames.num_rows)
+    log.info("read %s: %d frames, %d columns (checked)", ds.root, ds.frames.num_rows, ds.frames.num_columns)
     return ds
 
 
 def open_split(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any]]:
     """Split ``name`` of ``ds``: refused if foreign, broken, naming unknown images, or made for other frames."""
+    table, info, _ = open_split_rows(ds, name)
+    return table, info
+
+
+def open_split_rows(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any], np.ndarray]:
+    """``open_split`` and, from the same lookup, the row in ``ds.frames`` of every split row."""
     table, info = read_split(ds.root, name)
     where = f"{ds.root}/splits/{name}.parquet"
-    problems = check_split_table(table, ds.frames)
-    if problems:
+    problems, rows = split_rows(table, ds.frames)
+    if problems or rows is None:
         raise ValidationError([f"{where}: {p}" for p in problems])
     if not isinstance(info, dict) or info.get("name") != name:
         raise LsiError(f"{where}: not a split lsi wrote (no lsi_split metadata naming it {name!r}); make it with "
@@ -57,4 +76,4 @@ def open_split(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any]]:
         raise LsiError(f"{where}: made for another frames.parquet than the one in {ds.root} (converted again "
                        f"since?); make the split again with 'lsi split {ds.root} --name {name} ...'")
     log.info("read %s: %d images (checked)", where, table.num_rows)
-    return table, info
+    return table, info, rows
