@@ -10,6 +10,7 @@ Run: .venv/bin/python benchmarks/bench_demo.py [DIR]
 from __future__ import annotations
 
 import json
+import resource
 import subprocess
 import sys
 import time
@@ -37,9 +38,14 @@ def main() -> None:
     t = time.perf_counter()
     subprocess.run([sys.executable, "-c", CHILD, str(d), str(res)], check=True)
     wall = time.perf_counter() - t
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = ru.ru_utime + ru.ru_stime
     r = json.loads(res.read_text())
-    print(f"demo exit {r['rc']}: {wall:.1f} s wall in a fresh process ({r['total']:.1f} s after imports); "
-          f"{wall / 180:.2f} of the 180 s budget")
+    # On a loaded machine wall time says little; CPU seconds (all threads, user + system) bound the wall time
+    # of the same run on an idle machine with as many cores as threads it keeps busy.
+    print(f"demo exit {r['rc']}: {wall:.1f} s wall in a fresh process ({r['total']:.1f} s after imports), "
+          f"{cpu:.1f} CPU s (user + system, all threads), peak RSS {ru.ru_maxrss / 1024:.0f} MiB; "
+          f"wall {wall / 180:.2f} of the 180 s budget")
     for name, sec in r["stages"]:
         print(f"  {name:<28} {sec:7.1f} s")
     for rep in sorted(d.glob("report-*.json")):

@@ -103,7 +103,7 @@ def test_interpretation_reads_the_split_against_the_control():
     assert new["level"] == "new-places" and "1.10x the mean pose while on the control it is 0.20x" in new["line"]
     assert "tests places the training set does not cover" in new["line"]
     assert interpretation(_metrics("a", 2.5, 10.0), _metrics("c", 2.0, 10.0))["level"] == "covered"
-    assert interpretation(_metrics("a", 4.0, 10.0), _metrics("c", 2.0, 10.0))["level"] == "partly"
+    assert interpretation(_metrics("a", 5.5, 10.0), _metrics("c", 2.0, 10.0))["level"] == "partly"
     assert interpretation(_metrics("a", 9.0, 10.0), _metrics("c", 8.0, 10.0))["level"] == "model"
     assert interpretation(_metrics("a", 9.0, 10.0), None)["level"] == "unknown"
 

@@ -36,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_capture_options(p, min_locations=MIN_LOCATIONS)
     p.add_argument("--overwrite", action="store_true", help="replace results of an earlier demo in DIR")
     p.add_argument("--no-train", action="store_true", help="stop after the reports (no regressor)")
-    p.add_argument("--epochs", type=int_in(1, 100_000), default=60, help="regressor training epochs (default 60)")
+    p.add_argument("--epochs", type=int_in(1, 100_000), default=100,
+                   help="most regressor training epochs (default 100; patience stops earlier)")
     p.set_defaults(func=run)
 
 

@@ -23,10 +23,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", required=True, type=safe_name, help="split name (splits/NAME.parquet)")
     p.add_argument("--model", type=Path, default=None, help="model file (default OUT/models/SPLIT-HEAD.pt)")
     p.add_argument("--head", choices=["lstm", "linear"], default="lstm")
-    p.add_argument("--epochs", type=int_in(1, 100_000), default=60)
+    p.add_argument("--epochs", type=int_in(1, 100_000), default=100,
+                   help="most epochs of the selection run (default 100; --patience stops it earlier)")
     p.add_argument("--batch-size", type=int_in(1, 65_536), default=32)
-    p.add_argument("--lr", type=positive_float, default=1e-3)
-    p.add_argument("--beta", type=non_negative_float, default=1.0, help="quaternion weight in the loss (default 1)")
+    p.add_argument("--lr", type=positive_float, default=3e-3, help="peak learning rate (default 3e-3)")
+    p.add_argument("--schedule", choices=["cosine", "constant"], default="cosine",
+                   help="learning rate over the epochs: a half cosine from --lr to 0 (default), or constant")
+    p.add_argument("--beta", type=non_negative_float, default=0.3,
+                   help="quaternion weight in the loss, positions in spreads of the training centres (default 0.3)")
     p.add_argument("--views", type=int_in(1, 64), default=4, help="cached crops per training image (default 4)")
     p.add_argument("--val-fraction", type=fraction, default=0.15, help="share of training locations to validate on")
     p.add_argument("--val-min-gap", type=non_negative_float, default=None,
@@ -90,7 +94,7 @@ def run_train(args: argparse.Namespace) -> int:
     cfg = TrainConfig(model=ModelConfig(head=args.head), epochs=args.epochs, batch_size=args.batch_size,
                       lr=args.lr, beta=args.beta, views=args.views, val_fraction=args.val_fraction,
                       val_min_gap=args.val_min_gap, val_region_size=args.val_region_size, seed=args.seed,
-                      workers=args.workers, val_mode=args.val_mode, refit=not args.no_refit,
+                      workers=args.workers, val_mode=args.val_mode, refit=not args.no_refit, schedule=args.schedule,
                       patience=args.patience or None)
 
     def on_epoch(epoch: int, row: dict) -> None:  # type: ignore[type-arg]

@@ -23,7 +23,8 @@ class ModelConfig:
     fc: int = 2048          # width of the first fully connected layer (= rows * cols for the LSTM)
     rows: int = 32          # grid the FC output is read as
     cols: int = 64
-    hidden: int = 128       # hidden size of each of the four directional LSTMs
+    hidden: int = 64        # hidden size of each of the four directional LSTMs (128 was no better
+    #                         on the demo's control split and costs twice the time: benchmarks/RESULTS.md)
     dropout: float = 0.5
 
     def to_dict(self) -> dict[str, Any]:

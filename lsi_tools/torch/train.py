@@ -35,18 +35,18 @@ MODEL_FORMAT = "lsi-pose-regressor/1"
 @dataclass(frozen=True)
 class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
-    epochs: int = 60
+    epochs: int = 100             # at most: patience usually stops the selection run earlier
     batch_size: int = 32
-    lr: float = 1e-3
+    lr: float = 3e-3
     weight_decay: float = 1e-4
-    beta: float = 1.0             # weight of the quaternion term (positions are normalised, see above)
+    beta: float = 0.3             # weight of the quaternion term (positions are normalised, see above)
     val_fraction: float = 0.15    # share of training locations held out for model selection
     val_min_gap: float | None = None  # metres between fit and validation locations (default: the split's)
     val_region_size: float | None = None  # size of the validation regions (default: the split's region size)
     val_mode: str = "auto"        # how validation is carved: 'random' or 'spatial'; auto: like the split
     refit: bool = True            # after selection, train again on ALL training images for the chosen epochs
     patience: int | None = 15     # stop selecting after this many epochs without a better validation score
-    schedule: str = "constant"    # learning rate per epoch: 'constant', or 'cosine' from lr to 0 over `epochs`
+    schedule: str = "cosine"      # learning rate per epoch: 'constant', or 'cosine' from lr to 0 over `epochs`
     views: int = 4                # cached crops per training image (view 0 = centre)
     size: int = 256
     crop: int = 224

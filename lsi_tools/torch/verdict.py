@@ -11,7 +11,10 @@ rotation against the 90 deg chance level of a random heading, and the half-turn 
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +24,7 @@ from lsi_tools.core.checked import open_dataset, open_split
 from lsi_tools.core.errors import LsiError
 
 CHANCE_DEG = 90.0     # mean rotation error of a random heading about the vertical
-LEAKY_MAX = 0.30      # regressor / mean pose at or below this: the test places are covered by training
+LEAKY_MAX = 0.50      # regressor / mean pose at or below this: it learns the places training covers
 CONTRAST_MIN = 3.0    # requested ratio at least this many times the control's: the split tests new places
 COLOURS = {"regressor": "#1f77b4", "retrieval": "#ff7f0e", "structure": "#2ca02c", "pose": "#9467bd",
            "mean": "#7f7f7f"}
@@ -63,34 +66,73 @@ def ensure_control(root: str | Path, split_name: str, name: str | None = None) -
 def evaluate_with_control(root: str | Path, split_name: str, model_path: str | Path, *,
                           control: str | None = None, use_control: bool = True, control_model: str | Path | None = None,
                           methods: tuple[str, ...] | None = None, overwrite: bool = False,
-                          on_stage: Callable[[str], None] | None = None, **kw: Any) -> dict[str, Any]:
+                          on_stage: Callable[[str], None] | None = None, background: bool | None = None,
+                          **kw: Any) -> dict[str, Any]:
     """Evaluate ``split_name`` with its model, then (unless ``use_control`` is False) the control split with a
     model trained on it with the same configuration (made at ``control_model``, default beside the first
     model, unless that file exists). Backbone features are cached per image, so the control reuses them.
-    Returns {"split", "control", "splits": {name: metrics}, "interpretation"}."""
+
+    The control's head trains on one thread; with ``background`` (default: when the machine has two cores or
+    more) it trains in a second process while the first split is evaluated (its SIFT baseline is the long
+    part), after its features were computed here. Returns {"split", "control", "splits", "interpretation"}."""
     from lsi_tools.torch.evaluate import METHODS, evaluate
+    from lsi_tools.torch.features import cached_features
     from lsi_tools.torch.train import TrainConfig, load_model, save_model, train_regressor
 
     methods = methods or METHODS
     stage = on_stage or (lambda _s: None)
-    stage(f"evaluate {split_name}")
-    first = evaluate(root, split_name, model_path, methods=methods, on_stage=on_stage, **kw)
-    splits = {split_name: first}
-    cname = None
+    cname, cpath, job, pool = None, None, None, None
     if use_control:
         cname = ensure_control(root, split_name, control)
-        cpath = Path(control_model) if control_model else Path(model_path).with_name(
-            f"{cname}-{first['head']}.pt")
+        meta = load_model(model_path).meta
+        head = TrainConfig.from_dict(meta["config"]).model.head
+        cpath = Path(control_model) if control_model else Path(model_path).with_name(f"{cname}-{head}.pt")
         if overwrite or not cpath.exists():
-            cfg = TrainConfig.from_dict(load_model(model_path).meta["config"])
+            cfg = TrainConfig.from_dict(meta["config"])
+            feats_kw = {k: v for k, v in kw.items() if k in ("backbone", "on_image")}
             stage(f"train {cname}")
-            save_model(cpath, train_regressor(root, cname, cfg, **{k: v for k, v in kw.items()
-                                                                     if k in ("backbone", "on_image")}),
-                       overwrite=overwrite)
+            use_bg = background if background is not None else (os.cpu_count() or 1) >= 2
+            if use_bg:
+                cached_features(root, cname, ["train"], cfg.views, cfg.size, cfg.crop, cfg.seed,
+                                kw.get("backbone", _default_backbone()), kw.get("workers", 0), kw.get("on_image"))
+                pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+                job = pool.submit(_train_in_child, str(root), cname, cfg.to_dict(), str(cpath), overwrite)
+            else:
+                save_model(cpath, train_regressor(root, cname, cfg, **feats_kw), overwrite=overwrite)
+    try:
+        stage(f"evaluate {split_name}")
+        first = evaluate(root, split_name, model_path, methods=methods, on_stage=on_stage, **kw)
+        if job is not None:
+            failed = job.result()
+            if failed:
+                raise LsiError(failed)
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    splits = {split_name: first}
+    if cname is not None:
         stage(f"evaluate {cname}")
         splits[cname] = evaluate(root, cname, cpath, methods=methods, on_stage=on_stage, **kw)
     return {"split": split_name, "control": cname, "splits": splits,
             "interpretation": interpretation(first, splits.get(cname) if cname else None)}
+
+
+def _default_backbone() -> Callable[[], Any]:
+    from lsi_tools.torch.features import load_backbone
+
+    return load_backbone
+
+
+def _train_in_child(root: str, split_name: str, cfg: dict[str, Any], path: str, overwrite: bool) -> str | None:
+    """Train and save the control's model (in a spawned process: its features are cached already, so no
+    backbone is loaded). Returns None, or the error's message (exception classes need not pickle)."""
+    from lsi_tools.torch.train import TrainConfig, save_model, train_regressor
+
+    try:
+        save_model(path, train_regressor(root, split_name, TrainConfig.from_dict(cfg)), overwrite=overwrite)
+    except LsiError as e:
+        return str(e)
+    return None
 
 
 def ratio(metrics: dict[str, Any]) -> float | None:
