@@ -23,6 +23,7 @@ import numpy as np
 from lsi_tools.core.checked import open_dataset, open_split
 from lsi_tools.core.errors import LsiError
 
+MAX_HALF = 60        # half-turn cases listed in the page (all are in the JSON)
 CHANCE_DEG = 90.0     # mean rotation error of a random heading about the vertical
 LEAKY_MAX = 0.50      # regressor / mean pose at or below this: it learns the places training covers
 CONTRAST_MIN = 3.0    # requested ratio at least this many times the control's: the split tests new places
@@ -255,9 +256,13 @@ def report_section(result: dict[str, Any], split_name: str | None = None) -> dic
     cols = ["split", "method", "test images", "placed share", "median position (m)", "median rotation (deg)",
             "rotation / chance", *(f"within {p:g} m, {d:g} deg" for p, d in THRESHOLDS)]
     rows = [row for m in splits.values() for row in _rows(m)]
-    half = [h | {"split": m["split"]} for m in splits.values() for h in m["half_turns"]]
     counts = {m["split"]: {k: sum(1 for h in m["half_turns"] if h["method"] == k) for k in m["methods"]}
               for m in splits.values()}
+    # Listed by image for the methods that look at images (the oracle and the mean pose copy a pose: their
+    # half-turns are the trolley's two walking directions, counted but not listed); all are in the JSON.
+    half = [h | {"split": m["split"]} for m in splits.values() for h in m["half_turns"]
+            if h["method"] not in ("pose oracle", "mean pose")]
+    by_method = "; ".join(f"{split}: " + ", ".join(f"{k} {v}" for k, v in c.items()) for split, c in counts.items())
     text = [result["interpretation"]["line"],
             f"{first['head'].upper()} regressor on frozen EfficientNet-Lite0 features; the epoch count was chosen on "
             f"a {first.get('val_mode') or 'spatial'} validation part of the training split (position and rotation), "
@@ -266,13 +271,14 @@ def report_section(result: dict[str, Any], split_name: str | None = None) -> dic
             "structure (sift) matches SIFT features to points triangulated from the training images with their "
             "known poses; the oracle and mean pose use training poses only. Images a method cannot place count "
             "as infinitely wrong.",
-            f"Half-turns (rotation error > 150 deg): {sum(len(m['half_turns']) for m in splits.values())} cases, "
-            "each listed with the training image its estimate came from (or lies nearest to)."]
+            f"Half-turns (rotation error > 150 deg) per method: {by_method}. Those of the image methods are "
+            f"listed below ({min(len(half), MAX_HALF)} of {len(half)}), each with the training image its estimate "
+            "came from (retrieval) or lies nearest to; every case is in the JSON."]
     tables = [{"title": "Every method on the split and its control", "columns": cols, "rows": rows},
               {"title": "Half-turn cases (> 150 deg)", "columns": ["split", "method", "test image", "paired image",
                                                                     "rotation (deg)", "position (m)"],
                "rows": [[h["split"], h["method"], h["test_image"], h["pair_image"], h["rotation_deg"],
-                         h["position_m"]] for h in half[:200]]}]
+                         h["position_m"]] for h in half[:MAX_HALF]]}]
     data = {**first, "splits": {k: {kk: vv for kk, vv in v.items() if kk != "per_image"} for k, v in splits.items()},
             "interpretation": result["interpretation"], "half_turn_counts": counts}
     return {"id": "regressor", "title": "Split verdict: regressor and baselines on the split and a leaky control",
