@@ -61,6 +61,15 @@ class Georef:
         return quat_multiply(matrix_to_quat(enu_from_ecef(lat, lon)), q)
 
 
+def first_off_earth(lat: np.ndarray, lon: np.ndarray, height: np.ndarray) -> int | None:
+    """Index of the first point whose latitude, longitude or height is not finite or out of range (a camera
+    centre far beyond the planet, from a huge coordinate in a pose or geo-reference file), else None."""
+    lat, lon, height = (np.asarray(a, float) for a in (lat, lon, height))
+    ok = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(height) & (np.abs(lat) <= 90) & (np.abs(lon) <= 180)
+    bad = np.flatnonzero(~ok)
+    return int(bad[0]) if len(bad) else None
+
+
 def enu_from_ecef(lat_deg: np.ndarray, lon_deg: np.ndarray) -> np.ndarray:
     """(N, 3, 3) rotations from ECEF axes to east-north-up at geodetic latitude/longitude (degrees)."""
     la, lo = np.radians(np.asarray(lat_deg, float)), np.radians(np.asarray(lon_deg, float))

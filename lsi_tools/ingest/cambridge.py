@@ -36,7 +36,7 @@ from lsi_tools.core.geometry import quat_canonical, quat_conjugate
 from lsi_tools.ingest.base import FrameChunk, option, scene_dirs
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, image_sizes, sha256_file, unit_quaternions
 from lsi_tools.ingest.readers.nvm import read_nvm_cameras
-from lsi_tools.ingest.readers.text import decode_lines, parse_number
+from lsi_tools.ingest.readers.text import decode_lines, optional_file, parse_number
 
 SCENES = ("GreatCourt", "KingsCollege", "OldHospital", "ShopFacade", "StMarysChurch", "Street")
 SPLIT_FILES = {"train": "dataset_train.txt", "test": "dataset_test.txt"}
@@ -144,7 +144,7 @@ class Cambridge:
 
     def _scene_chunk(self, scene: str, sdir: Path) -> FrameChunk:
         sroot = SourceRoot(sdir)
-        nvm = read_nvm_cameras(sdir / NVM) if (sdir / NVM).is_file() else None
+        nvm = read_nvm_cameras(sdir / NVM) if optional_file(sdir / NVM) else None
         if nvm is not None:
             self._state["files"][f"{scene}/{NVM}"] = sha256_file(sdir / NVM)
         names: list[str] = []

@@ -35,10 +35,12 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import LsiError, SourceLayoutError
+from lsi_tools.core.geo import first_off_earth
 from lsi_tools.core.geometry import Sim3, compose, invert, matrix_to_quat, upright_quarter_turns
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, sha256_file
 from lsi_tools.ingest.readers import fourseasons as fs
+from lsi_tools.ingest.readers.text import optional_file
 
 VIO_MATCH_NS = 1_000_000
 LEFT_OUT_LISTED = 10_000
@@ -81,7 +83,7 @@ class FourSeasons:
 
     def _frames(self, rec: Path, root: SourceRoot) -> tuple[np.ndarray, np.ndarray, Path]:
         """Frame ids (ns) and frame times (ns), from times.txt or the cam0 file names."""
-        if (rec / "times.txt").is_file():
+        if optional_file(rec / "times.txt"):
             ids, t_ns, _ = fs.read_times(rec / "times.txt")
             return ids, t_ns, rec / "times.txt"
         names = [n for n in root.names("undistorted_images/cam0") if re.fullmatch(r"\d{1,19}\.png", n)]
@@ -157,6 +159,12 @@ class FourSeasons:
             q_w0, c_w0, geo = q_s0, c_s0, None
         q_01, t_01 = invert(q_10[None], t_10[None])                        # cam0_from_cam1
         q_w1, c_w1 = compose(q_w0, c_w0, q_01, t_01)
+        finite = np.isfinite(np.hstack([q_w0, c_w0, q_w1, c_w1])).all(1)
+        if not finite.all():  # a huge but finite coordinate overflows on the way to ECEF and ENU
+            i = int(np.flatnonzero(~finite)[0])
+            raise SourceLayoutError(pose_file, int(poses.lines[order[i]]), "a pose that stays finite once placed "
+                                    "in the world frame (a centre within reach of the globe)",
+                                    f"centre {c_s0[i].tolist()}")
         self._state["left"] = self._left_out(ids, set(fid.tolist()))
         self._state.update(n_frames=len(ids), cams=cams, q_01=q_01[0], t_01=t_01[0])
         yield self._chunk(rec, root, fid, cams, [(q_w0, c_w0), (q_w1, c_w1)], geo)
@@ -167,7 +175,10 @@ class FourSeasons:
         ecef_from_slam, notes = self._georef(rec, poses)
         self._state["notes"] += notes
         origin = ecef_from_slam.apply(c_s0[:1])
-        lat, lon, _ = geodetic(origin)
+        lat, lon, h = geodetic(origin)
+        if first_off_earth(lat, lon, h) is not None or not np.isfinite(origin).all():
+            raise SourceLayoutError(rec / "Transformations.txt", None, "transforms that place the first posed frame "
+                                    "on the globe (ECEF metres)", f"ECEF {origin[0].tolist()}")
         ecef_from_world = Sim3(1.0, matrix_to_quat(ecef_from_enu(float(lat[0]), float(lon[0]))[None])[0], origin[0])
         world_from_slam = ecef_from_world.inverse().compose(ecef_from_slam)
         q_w0, c_w0 = world_from_slam.apply_poses(q_s0, c_s0)
@@ -198,7 +209,11 @@ class FourSeasons:
             "image_path": [f"images/{r}" if e else None for r, e in zip(rel.tolist(), exists, strict=True)],
         }
         if geo is not None:
-            cols["lat"], cols["lon"], cols["geo_height"] = geodetic(geo.apply(c))
+            cols["lat"], cols["lon"], cols["geo_height"] = lat, lon, h = geodetic(geo.apply(c))
+            if (i := first_off_earth(lat, lon, h)) is not None:  # cam0 rows first: a cam1 row blames the baseline
+                blame = rec / "GNSSPoses.txt" if i < n else self._calib_dir() / "undistorted_calib_stereo.txt"
+                raise SourceLayoutError(blame, None, "poses and a stereo baseline that keep every camera on "
+                                        "the globe", f"{rel[i]} at lat {lat[i]:.6g}, lon {lon[i]:.6g}")
             cols["upright_quarter_turns"] = upright_quarter_turns(q)
         return FrameChunk(cols, root.sources(rel, exists))
 

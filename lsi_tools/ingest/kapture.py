@@ -41,6 +41,7 @@ from lsi_tools.core.values import positive_float
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, sha256_file
 from lsi_tools.ingest.readers import kapture as kr
+from lsi_tools.ingest.readers.text import optional_file
 from lsi_tools.ingest.readers.trajectories import NS_PER_UNIT
 
 LEFT_OUT_LISTED = 10_000
@@ -91,7 +92,7 @@ class Kapture:
         if not sdir.is_dir():
             raise SourceLayoutError(self.src, None, "a kapture folder holding sensors/", "no sensors folder")
         sensors = kr.read_sensors(sdir / "sensors.txt")
-        rigs = kr.read_rigs(sdir / "rigs.txt", sensors) if (sdir / "rigs.txt").is_file() else None
+        rigs = kr.read_rigs(sdir / "rigs.txt", sensors) if optional_file(sdir / "rigs.txt") else None
         rig_ids = set(rigs.key.tolist()) if rigs is not None else set()
         traj = kr.read_trajectories(sdir / "trajectories.txt", set(sensors.types) | rig_ids)
         rec = kr.read_records_camera(sdir / "records_camera.txt", sensors)

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import LsiError, SourceLayoutError, UsageError
-from lsi_tools.core.geo import Georef, crs_kind, crs_to_lonlat
+from lsi_tools.core.geo import Georef, crs_kind, crs_to_lonlat, first_off_earth
 from lsi_tools.core.geometry import Sim3, compose, elevation_deg, upright_quarter_turns
 from lsi_tools.core.rig_recovery import recover_rig
 from lsi_tools.core.values import float_in
@@ -38,6 +38,7 @@ from lsi_tools.ingest.readers.navvis_xml import (
     read_poses,
     read_split_list,
 )
+from lsi_tools.ingest.readers.text import optional_file
 
 RIGID_TOL_M = 1e-3
 RIGID_TOL_DEG = 0.01
@@ -121,7 +122,7 @@ class NavvisIndoor:
 
     def _official_split(self, src: Path, scans: list[tuple[str, Path]]) -> dict[str, Any] | None:
         """{image_id: (split, file, line)} from the official lists, or None when the release has none."""
-        present = {k: src / v for k, v in SPLIT_FILES.items() if (src / v).is_file()}
+        present = {k: src / v for k, v in SPLIT_FILES.items() if optional_file(src / v)}
         if not present:
             return None
         names = {s for s, _ in scans}
@@ -153,6 +154,10 @@ class NavvisIndoor:
             ceiling = elevation_deg(q) > self.ceiling_elevation_deg
         turns = upright_quarter_turns(q)
         lat, lon, h = georef.wgs84(t)
+        if (i := first_off_earth(lat, lon, h)) is not None:
+            raise SourceLayoutError(path, f"pose[{i}]/translation", "a camera centre that geo-reference.xml "
+                                    "places on the globe", f"centre {t[i].tolist()} m in the root frame, at lat "
+                                    f"{lat[i]:.6g}, lon {lon[i]:.6g}, height {h[i]:.6g}")
         rig = recover_rig(np.array(poses.locations), cams, q, t, reference="cam0")
         self._record_rig(scan, rig, cams, ceiling, turns, root_from_scan)
         self._state["sequences"][scan]["quaternions"] = {

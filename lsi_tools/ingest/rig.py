@@ -38,6 +38,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from lsi_tools.core.errors import LsiError, SourceLayoutError, UsageError
+from lsi_tools.core.geo import first_off_earth
 from lsi_tools.core.geometry import compose, elevation_deg, quat_canonical, quat_multiply, upright_quarter_turns
 from lsi_tools.core.interpolate import AFTER_END, BEFORE_START, GAP_TOO_LONG, interpolate_trajectory
 from lsi_tools.core.values import float_in, non_negative_float, positive_float
@@ -178,7 +179,11 @@ class RigCapture:
                                      pa.nulls(n, pa.string())),
         }
         if geo is not None:
-            cols["lat"], cols["lon"], cols["geo_height"] = geo.georef.wgs84(t_wc)
+            cols["lat"], cols["lon"], cols["geo_height"] = lat, lon, h = geo.georef.wgs84(t_wc)
+            if (i := first_off_earth(lat, lon, h)) is not None:
+                raise SourceLayoutError(self.georef or "--georef", None, "a geo-reference that places every camera "
+                                        "on the globe", f"image {imgs.rel_path[rows[i]]} (centre {t_wc[i].tolist()} m) "
+                                        f"at lat {lat[i]:.6g}, lon {lon[i]:.6g}, height {h[i]:.6g}")
         return FrameChunk(cols, sources)
 
     def _left_out(self, imgs: ImageList, reason: np.ndarray, notes: list[str]) -> dict[str, Any]:

@@ -63,6 +63,11 @@ def link_to_folder(p: Path) -> None:
     p.symlink_to(p.parent / "somefolder")
 
 
+def link_loop(p: Path) -> None:
+    p.unlink()
+    p.symlink_to(p)
+
+
 def folder(p: Path) -> None:
     p.unlink()
     p.mkdir()
@@ -179,6 +184,18 @@ CASES = [
      ["splits/official.parquet:metadata lsi_split", "as JSON"]),
     ("split parquet", parquet(pa.table({"image_id": ["a"], "split": ["test"]}), {b"lsi_split": b"[1]"}), (), 1,
      ["splits/official.parquet:metadata lsi_split", "a JSON object", "a JSON list"]),
+    # found by the red-team campaign: an optional file that is there but not a file was taken as absent
+    ("NavVis split list", folder, (), 1, ["tum-lsi_train.txt", "a readable file", "found a folder"]),
+    ("NavVis split list", link_loop, (), 1, ["tum-lsi_train.txt", "a readable file", "found a link loop"]),
+    ("NavVis split list", dangling, (), 1, ["tum-lsi_train.txt", "a readable file", "found a dangling link"]),
+    ("Cambridge NVM", folder, (), 1, ["reconstruction.nvm", "a readable file", "found a folder"]),
+    ("Cambridge NVM", link_loop, (), 1, ["reconstruction.nvm", "found a link loop"]),
+    # a huge but finite centre: refused at its pose (and the georef file), not as two lines about "converted frames"
+    ("NavVis poses XML", sub(b"<x>2.0</x>", b"<x>1e308</x>"), (), 1,
+     ["_poses.xml:pose[4]/translation", "places on the globe", "lat inf"]),
+    ("georef yaml", sub(b"690000.0", b"1.0e+308"), (), 1, ["georef.yaml", "places every camera on the globe"]),
+    ("kapture trajectory", sub(b"1000000, rig", b"1000000, r\x00ig"), (), 1,
+     ["trajectories.txt:4", "without NUL bytes", "offset"]),
     ("PNG header (validate)", cut(23), (), 1, ["frame00001.png", "23 bytes"]),
     ("PNG header (validate)", put(png_bytes(64, 0)), (), 1, ["frame00001.png", "64x0"]),
 ]

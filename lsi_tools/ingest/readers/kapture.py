@@ -123,6 +123,8 @@ def read_sensors(path: Path) -> Sensors:
         if len(fields) < 3 or not fields[0] or not fields[2]:
             raise SourceLayoutError(path, n, "'sensor_id, name, sensor_type, [params]'", repr(s[:80]))
         sid, stype = fields[0], fields[2]
+        if any(ord(c) < 32 or ord(c) == 127 for c in sid + stype):
+            raise SourceLayoutError(path, n, "a sensor id and type without control characters", repr(s[:80]))
         if sid in first:
             raise SourceLayoutError(path, n, "each sensor id once", f"{sid}, also at line {first[sid]}")
         first[sid] = n

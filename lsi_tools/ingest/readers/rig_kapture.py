@@ -21,6 +21,7 @@ from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import invert
 from lsi_tools.ingest.readers import kapture as kr
 from lsi_tools.ingest.readers.rig_model import Rig, RigCamera
+from lsi_tools.ingest.readers.text import optional_file
 from lsi_tools.ingest.readers.text_table import read_table
 
 NS_PER_US = 1000
@@ -33,7 +34,7 @@ def is_kapture_file(path: Path) -> bool:
 
 
 def read_kapture_rig(path: Path, rig_frame: str = "auto") -> Rig:
-    sensors = kr.read_sensors(path.parent / "sensors.txt") if (path.parent / "sensors.txt").is_file() else None
+    sensors = kr.read_sensors(path.parent / "sensors.txt") if optional_file(path.parent / "sensors.txt") else None
     rigs = kr.read_rigs(path, sensors)
     ids = list(dict.fromkeys(rigs.key.tolist()))
     if len(ids) != 1:

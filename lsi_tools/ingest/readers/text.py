@@ -25,6 +25,26 @@ _NEWLINE = re.compile(r"\r\n|\r|\n")
 _NEWLINE_B = re.compile(rb"\r\n|\r")
 
 
+def optional_file(path: str | Path) -> bool:
+    """Whether an optional source file is there: True for a readable regular file, False when nothing at all is
+    at ``path``; anything else there (a folder, a dangling or looping link, a FIFO) is refused, not taken as
+    "absent": a release whose optional file became a folder is broken, and silently skipping it loses data."""
+    p = Path(path)
+    if p.is_file():
+        return True
+    if not os.path.lexists(p):
+        return False
+    if p.is_symlink() and not p.exists():
+        try:
+            p.stat()
+            found = "a dangling link"
+        except OSError as e:
+            found = "a link loop" if e.errno == 40 else "a dangling link"
+    else:
+        found = "a folder" if p.is_dir() else "not a regular file"
+    raise SourceLayoutError(p, None, "a readable file (or nothing there: the file is optional)", found)
+
+
 def read_all(paths: Sequence[str | Path]) -> list[bytes]:
     """The bytes of every file, in order.
 

@@ -203,6 +203,9 @@ def read_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra: 
     trailing columns are ignored (the fast path is only tried for the exact width, then for each extra width)."""
     if not data.isascii():
         decode_utf8(path, data)  # both paths refuse the same bytes (the fast one would skip '#' lines unread)
+    if (nul := data.find(b"\x00")) >= 0:  # a NUL is never text: a corrupt file, or a name no folder can hold
+        raise SourceLayoutError(path, data.count(b"\n", 0, nul) + 1, "text without NUL bytes",
+                                f"a NUL byte at offset {nul}")
     if "r" not in kinds:
         for width in range(len(kinds), len(kinds) + extra + 1):
             cols = _fast_table(data, kinds + "x" * (width - len(kinds)), sep)
