@@ -99,6 +99,12 @@ def test_a_report_inside_the_dataset_folder_is_fine(dataset):
     (["split", "{ds}", "--name=-x", "--mode", "random"], "--name"),
     (["convert", "rig", "--rig", "a", "--trajectory", "b", "--images", "c", "{tmp}/o", "--shot-tolerance-ms", "-1"],
      "--shot-tolerance-ms"),
+    # an empty path would silently mean the current folder (found by the red-team campaign: it was exit 1,
+    # "OUT lies inside the input .")
+    (["convert", "rig", "--rig", "", "--trajectory", "b", "--images", "c", "{tmp}/o"], "--rig"),
+    (["convert", "rig", "--rig", "a", "--trajectory", "b", "--images", "c", "{tmp}/o", "--georef", ""], "--georef"),
+    (["convert", "csv", "", "{tmp}/o", "--rotation", "world_from_cam"], "SRC"),
+    (["convert", "4seasons", "{tmp}", "{tmp}/o", "--calibration", ""], "--calibration"),
 ])
 def test_bad_option_values_exit_2_naming_the_option(dataset, tmp_path, args, option):
     before = snapshot(tmp_path)

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from lsi_tools.cli._console import escape, progress, say
-from lsi_tools.core.values import finite_float, int_in, non_empty, safe_name
+from lsi_tools.core.values import finite_float, int_in, non_empty, path_arg, safe_name
 
 # Fields whose values become file or folder names or ids built into paths: one safe path component each.
 SAFE_NAME_FIELDS = {"scene", "sequence", "scenes", "scans", "ceiling_cameras"}
@@ -39,7 +39,7 @@ def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
         meta = f.metadata
         text = meta["help"].replace("%", "%%")  # argparse formats help strings with %
         if meta.get("positional"):
-            p.add_argument(f.name, metavar=f.name.upper(), type=Path, help=text)
+            p.add_argument(f.name, metavar=f.name.upper(), type=path_arg, help=text)
             continue
         flag = meta.get("flag") or "--" + f.name.replace("_", "-")
         kw: dict[str, Any] = {"dest": f.name, "help": text}
@@ -48,12 +48,12 @@ def _add_converter_options(p: argparse.ArgumentParser, cls: type) -> None:
         elif isinstance(f.default, bool):
             kw.update(action="store_true", default=f.default)
         elif f.default is dataclasses.MISSING:
-            kw.update(required=True, type=meta.get("type") or Path)
+            kw.update(required=True, type=meta.get("type") or path_arg)
             if meta.get("choices"):
                 kw["choices"] = list(meta["choices"])
         else:
             base = meta.get("type") or (type(f.default) if f.default is not None else str)
-            kw.update(default=f.default, type=base if base is Path else _value_type(f, base))
+            kw.update(default=f.default, type=path_arg if base is Path else _value_type(f, base))
             if meta.get("choices"):
                 kw["choices"] = list(meta["choices"])
             kw["help"] += f" (default: {f.default})"

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from pathlib import Path
 
 MAX_NAME_BYTES = 200
 
@@ -76,6 +77,13 @@ def safe_name(text: str) -> str:
         raise argparse.ArgumentTypeError(f"expected a name of at most {MAX_NAME_BYTES} bytes, got "
                                          f"{len(text.encode('utf-8'))}")
     return text
+
+
+def path_arg(text: str) -> Path:
+    """A path to read: not empty (an empty path would silently mean the current folder), no NUL byte."""
+    if not isinstance(text, str) or not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty one (it would mean the current folder)")
+    return Path(text)
 
 
 def non_empty(text: str) -> str:
