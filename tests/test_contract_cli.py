@@ -153,6 +153,11 @@ def _break(root: Path, how: str) -> None:
                     "odd-source-split": ("source_split", "banana")}[how]
         i = t.schema.get_field_index(col)
         pq.write_table(t.set_column(i, t.schema.field(i), pa.array([val] * t.num_rows)), root / "frames.parquet")
+    elif how == "bad-turns":
+        i = t.schema.get_field_index("upright_quarter_turns")
+        turns = t.column(i).to_pylist()
+        turns[0] = 7
+        pq.write_table(t.set_column(i, t.schema.field(i), pa.array(turns, pa.int8())), root / "frames.parquet")
     elif how == "no-rows":
         pq.write_table(t.slice(0, 0), root / "frames.parquet")
     elif how == "manifest-list":
@@ -169,7 +174,7 @@ def _break(root: Path, how: str) -> None:
     ("duplicate-id", "duplicate image_id"), ("manifest-list", "JSON object"),
     ("manifest-wrong-types", "'source' should be object"), ("unsafe-sequence", "sequence that is not a safe name"),
     ("nul-camera", "camera_id that is not a safe name"), ("odd-source-split", "source_split other than"),
-    ("no-rows", "no frames"),
+    ("no-rows", "no frames"), ("bad-turns", "upright_quarter_turns outside 0..3"),
 ])
 @pytest.mark.parametrize("command", ["split", "export", "prepare", "train"])
 def test_commands_refuse_a_broken_dataset_before_any_work(dataset, tmp_path, how, text, command):
@@ -288,3 +293,34 @@ def test_outputs_that_collide_or_are_the_current_folder_exit_2(dataset, tmp_path
     res = lsi(*[a.format(ds=dataset, tmp=tmp_path) for a in args])
     assert res.code == 2 and "Traceback" not in res.err, res.err
     assert snapshot(tmp_path) == before
+
+
+# ----------------------------------------------------------------------------------------------- red-team finds
+def test_validate_of_an_infinite_centre_reports_it_without_crashing_in_the_map(dataset, tmp_path):
+    t = pq.read_table(dataset / "frames.parquet")
+    i = t.schema.get_field_index("world_from_cam_t")
+    c = np.asarray(t.column(i).to_pylist(), float)
+    c[2, 0] = np.inf
+    col = pa.FixedSizeListArray.from_arrays(pa.array(c.ravel()), 3)
+    pq.write_table(t.set_column(i, t.schema.field(i), col), dataset / "frames.parquet")
+    for extra in (["--json", tmp_path / "r.json"], ["--html", tmp_path / "r.html"]):
+        res = lsi("validate", dataset, *extra, "-q")  # the map drew a figure of height NaN: ValueError
+        assert res.code == 1 and "NaN or infinite pose values" in res.err and "Traceback" not in res.err, res.err
+
+
+def test_a_deeply_nested_manifest_is_refused_not_a_recursion_error(dataset, tmp_path):
+    (dataset / "dataset.json").write_text("[" * 200_000 + "]" * 200_000)
+    before = snapshot(dataset)
+    assert_refused(lsi("export", dataset, "--format", "tum", tmp_path / "exp"), "dataset.json", "valid JSON")
+    assert snapshot(dataset) == before and not (tmp_path / "exp").exists()
+
+
+@pytest.mark.parametrize("where, found", [("nope", "no such folder"), ("model.nvm", "found a file")])
+def test_nvm_images_folder_given_by_hand_must_be_a_folder(tmp_path, where, found):
+    from kit import write_jpeg
+
+    write_jpeg(tmp_path / "src" / "db" / "1.jpg", 64, 48)
+    (tmp_path / "src" / "model.nvm").write_text("NVM_V3\n\n1\ndb/1.jpg 500 1 0 0 0 0 0 0 0 0\n0\n\n0\n")
+    res = lsi("convert", "nvm", tmp_path / "src" / "model.nvm", tmp_path / "out", "--images", tmp_path / "src" / where)
+    assert_refused(res, where, "the --images folder", found)
+    assert not (tmp_path / "out").exists()

@@ -68,7 +68,7 @@ def _dataset_inputs(root: Path) -> list[Path]:
     out = [root / f for f in DATASET_FILES]
     try:
         src = json.loads((root / "dataset.json").read_text(encoding="utf-8"))["source"]["root"]
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, RecursionError):  # deeply nested JSON too
         return out  # an unreadable manifest is refused later, by the command's own reader
     if isinstance(src, str) and src:
         out.append(Path(src))

@@ -115,6 +115,10 @@ def check_frames(frames: pa.Table) -> list[Finding]:
         bad = ~np.isnan(v) & (v <= 0)
         if bad.any():
             out.append(rows_finding("error", f"bad-{name}", f"non-positive image {name}", bad, ids))
+    turns = frames.column("upright_quarter_turns").to_numpy(zero_copy_only=False).astype(float)
+    bad = ~np.isnan(turns) & ((turns < 0) | (turns > 3))  # np.rot90 k: 0..3 (null for ceiling cameras)
+    if bad.any():
+        out.append(rows_finding("error", "bad-upright-quarter-turns", "upright_quarter_turns outside 0..3", bad, ids))
     return out
 
 

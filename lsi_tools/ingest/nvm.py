@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import quat_canonical, quat_conjugate
 from lsi_tools.ingest.base import FrameChunk, option
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, image_sizes, sha256_file, unit_quaternions
@@ -54,6 +55,9 @@ class NvmModel:
 
         q = quat_canonical(quat_conjugate(unit_quaternions(cams.q_cam_from_world, locate,
                                                            what="quaternion qw qx qy qz").q))
+        if self.images is not None and not Path(self.images).is_dir():  # given by hand: a typo, not "no images"
+            raise SourceLayoutError(self.images, None, "the --images folder the NVM's image names are relative to",
+                                    "a file" if Path(self.images).exists() else "no such folder")
         root = SourceRoot(self._image_root())
         rel = root.clean(cams.names, locate)
         root.refuse_duplicates(rel, locate)

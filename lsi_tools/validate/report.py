@@ -236,7 +236,12 @@ def draw(plot: dict[str, Any], section: dict[str, Any]) -> dict[str, Any]:
 
 
 def _map(plot: dict[str, Any]) -> dict[str, Any]:
-    xy, d, labels = np.asarray(plot["xy"]), np.asarray(plot["dir"]), np.asarray(plot["labels"])
+    xy, d, labels = np.asarray(plot["xy"], float), np.asarray(plot["dir"], float), np.asarray(plot["labels"])
+    if len(xy):  # a NaN/inf pose is reported as an error already; the map draws the others (its extent must be finite)
+        ok = np.isfinite(xy).all(1) & np.isfinite(d.reshape(len(d), -1)).all(1)
+        xy, d, labels = xy[ok], d[ok], labels[ok]
+        if "latlon" in plot:
+            plot = {**plot, "latlon": np.asarray(plot["latlon"], np.float64)[ok]}
     rng = np.random.default_rng(0)
     names = [n for n in (*COLOURS, *sorted(set(labels.tolist()) - set(COLOURS))) if np.any(labels == n)]
     # One sampling rate for all labels keeps the picture's densities true; a small label keeps at
