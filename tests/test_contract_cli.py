@@ -105,6 +105,8 @@ def test_a_report_inside_the_dataset_folder_is_fine(dataset):
     (["convert", "rig", "--rig", "a", "--trajectory", "b", "--images", "c", "{tmp}/o", "--georef", ""], "--georef"),
     (["convert", "csv", "", "{tmp}/o", "--rotation", "world_from_cam"], "SRC"),
     (["convert", "4seasons", "{tmp}", "{tmp}/o", "--calibration", ""], "--calibration"),
+    (["validate", "{ds}", "--json", ""], "--json"),
+    (["validate", "{ds}", "--html", ""], "--html"),
 ])
 def test_bad_option_values_exit_2_naming_the_option(dataset, tmp_path, args, option):
     before = snapshot(tmp_path)
@@ -324,3 +326,50 @@ def test_nvm_images_folder_given_by_hand_must_be_a_folder(tmp_path, where, found
     res = lsi("convert", "nvm", tmp_path / "src" / "model.nvm", tmp_path / "out", "--images", tmp_path / "src" / where)
     assert_refused(res, where, "the --images folder", found)
     assert not (tmp_path / "out").exists()
+
+
+def _split_metadata(root: Path, edit) -> None:
+    p = root / "splits" / "r.parquet"
+    t = pq.read_table(p)
+    info = json.loads(t.schema.metadata[b"lsi_split"])
+    edit(info)
+    pq.write_table(t.replace_schema_metadata({b"lsi_split": json.dumps(info).encode()}), p)
+
+
+@pytest.mark.parametrize("edit, text", [
+    (lambda m: m.update(dataset="somewhere"), "'dataset' should be an object, found str"),
+    (lambda m: m.update(params=[1]), "'params' should be an object, found list"),
+    (lambda m: m["params"].update(test_fraction=float("nan")), "params.test_fraction = nan is not a finite number"),
+])
+def test_split_metadata_of_the_wrong_shape_is_refused_not_a_crash(dataset, tmp_path, edit, text):
+    _split_metadata(dataset, edit)
+    before = snapshot(dataset)
+    assert_refused(lsi("export", dataset, "--format", "tum", tmp_path / "exp", "--split", "r"), "r.parquet", text)
+    res = lsi("validate", dataset, "--split", "r", "--json", tmp_path / "rep.json", "-q")
+    assert res.code == 1 and text in res.err and "Traceback" not in res.err, res.err
+    assert snapshot(dataset) == before and not (tmp_path / "exp").exists()
+
+
+def test_a_split_of_no_rows_is_refused(dataset, tmp_path):
+    p = dataset / "splits" / "r.parquet"
+    t = pq.read_table(p)
+    pq.write_table(t.slice(0, 0).replace_schema_metadata(t.schema.metadata), p)
+    assert_refused(lsi("export", dataset, "--format", "posenet", tmp_path / "exp", "--split", "r"), "r.parquet",
+                   "no rows")
+    assert not (tmp_path / "exp").exists()
+
+
+def test_split_on_a_full_disk_names_the_split_file(tmp_path):
+    ds = io.write_dataset(tmp_path / "ds", grid_frames(6, 2), minimal_manifest()).root
+    (ds / "splits").mkdir(exist_ok=True)
+    if shutil.which("mount") is None or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", "size=4k", "tmpfs", str(ds / "splits")], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root and mount rights)")
+    try:
+        res = lsi("split", ds, "--name", "big", "--mode", "random")
+        if res.code == 0:
+            pytest.skip("the split fitted in 4 KiB")
+        assert_refused(res, str(ds / "splits" / "big.parquet"), "No space left")
+        assert [p.name for p in (ds / "splits").iterdir()] == []
+    finally:
+        subprocess.run(["umount", str(ds / "splits")], capture_output=True)

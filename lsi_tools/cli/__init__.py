@@ -17,6 +17,7 @@ import sys
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 from typing import NoReturn
 
 import numpy as np
@@ -85,6 +86,8 @@ def _error(text: str) -> None:
 
 def _destination(args: argparse.Namespace) -> str:
     """What the command was writing, for an OS error that names no file (disk full inside a library)."""
+    if args.command == "split" and getattr(args, "name", None):
+        return f"while writing {Path(args.out) / 'splits' / (args.name + '.parquet')}"
     for name in ("out", "dest", "dir", "json", "html", "model"):
         v = getattr(args, name, None)
         if v is not None and (name != "out" or args.command == "convert"):

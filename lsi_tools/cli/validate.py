@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from lsi_tools.cli._console import err, escape, out, progress
-from lsi_tools.core.values import safe_name
+from lsi_tools.core.values import path_arg, safe_name
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -16,8 +16,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "baselines) and a verdict. Exit 1 on errors; warnings do not fail.")
     p.add_argument("out", metavar="OUT", type=Path)
     p.add_argument("--split", metavar="NAME", type=safe_name, help="also check this named split and its leakage")
-    p.add_argument("--json", metavar="FILE", type=Path, help="write the report as JSON (the source of truth)")
-    p.add_argument("--html", metavar="FILE", type=Path,
+    p.add_argument("--json", metavar="FILE", type=path_arg, help="write the report as JSON (the source of truth)")
+    p.add_argument("--html", metavar="FILE", type=path_arg,
                    help="write the report as one self-contained HTML page with plots (needs matplotlib)")
     p.add_argument("--overwrite", action="store_true", help="replace existing report files")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")

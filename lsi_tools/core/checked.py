@@ -15,7 +15,7 @@ from typing import Any
 
 import pyarrow as pa
 
-from lsi_tools.core.checks import check_frames, check_manifest, check_split_table
+from lsi_tools.core.checks import check_frames, check_manifest, check_split_info, check_split_table
 from lsi_tools.core.errors import LsiError, ValidationError
 from lsi_tools.core.intrinsics import check_intrinsics
 from lsi_tools.core.io import FRAMES, Dataset, file_sha256, read_dataset, read_split
@@ -46,7 +46,7 @@ def open_split(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any]]:
     """Split ``name`` of ``ds``: refused if foreign, broken, naming unknown images, or made for other frames."""
     table, info = read_split(ds.root, name)
     where = f"{ds.root}/splits/{name}.parquet"
-    problems = check_split_table(table, ds.frames)
+    problems = check_split_table(table, ds.frames) + (check_split_info(info) if info is not None else [])
     if problems:
         raise ValidationError([f"{where}: {p}" for p in problems])
     if not isinstance(info, dict) or info.get("name") != name:

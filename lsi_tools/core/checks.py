@@ -197,6 +197,19 @@ def check_manifest(manifest: Any) -> list[Finding]:
     return out
 
 
+def check_split_info(info: Any) -> list[str]:
+    """The split's lsi_split metadata, as far as readers use it: an object whose 'params', 'achieved' and
+    'dataset' are objects, with finite numbers in 'params' (a hand-edited or foreign file crashed readers)."""
+    if not isinstance(info, dict):
+        return [f"metadata lsi_split should be a JSON object, found {type(info).__name__}"]
+    out = [f"metadata lsi_split: {k!r} should be an object, found {type(info[k]).__name__}"
+           for k in ("params", "achieved", "dataset") if info.get(k) is not None and not isinstance(info[k], dict)]
+    params = info["params"] if isinstance(info.get("params"), dict) else {}
+    out += [f"metadata lsi_split: params.{k} = {v!r} is not a finite number" for k, v in params.items()
+            if isinstance(v, float) and not np.isfinite(v)]
+    return out
+
+
 def check_split_table(table: pa.Table, frames: pa.Table | None) -> list[str]:
     """A split table: string columns image_id and split, unique ids, known labels, ids that are frames."""
     for col in ("image_id", "split"):
@@ -209,6 +222,8 @@ def check_split_table(table: pa.Table, frames: pa.Table | None) -> list[str]:
             return [f"column {col!r} has {table.column(col).null_count} null value(s)"]
     problems = []
     ids = table.column("image_id")
+    if not len(ids):
+        problems.append("no rows: the split names no image")
     if len(pc.unique(ids)) != len(ids):
         problems.append("an image_id appears more than once")
     values = set(pc.unique(table.column("split")).to_pylist())

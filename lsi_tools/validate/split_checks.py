@@ -14,7 +14,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from lsi_tools.core.checks import MAX_LISTED, Finding, check_split_table
+from lsi_tools.core.checks import MAX_LISTED, Finding, check_split_info, check_split_table
 from lsi_tools.core.geometry import optical_axis
 from lsi_tools.core.io import read_split
 from lsi_tools.core.schema import SPLIT_NAMES, pose_arrays
@@ -97,8 +97,11 @@ def _location_findings(frames: pa.Table, labels: np.ndarray, row_loc: np.ndarray
 def check_split(frames: pa.Table, table: pa.Table, info: dict[str, Any], name: str
                 ) -> tuple[list[Finding], dict[str, Any], list[dict[str, Any]], np.ndarray]:
     """Findings, the 'split' report section, its plot inputs, and the label of every frame row."""
-    problems = check_split_table(table, frames)
+    info_problems = check_split_info(info) if info is not None else []
+    problems = check_split_table(table, frames) + info_problems
     findings = [Finding("error", "split-table", f"splits/{name}.parquet: {p}") for p in problems]
+    if info_problems or not isinstance(info, dict):
+        info = {}  # refused above; the checks below read only well-formed metadata
     labels = split_labels(frames, table)
     loc = locations(frames)
     findings += _location_findings(frames, labels, loc.row_loc, loc.ids, name)
