@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import zipfile
 import zlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -116,8 +117,11 @@ def cached_features(root: str | Path, split_name: str, parts: Sequence[str], vie
     path = _cache_file(root, size, crop, views, seed)
     known: dict[str, np.ndarray] = {}
     if path.is_file():
-        with np.load(path, allow_pickle=False) as z:
-            known = dict(zip(z["ids"].tolist(), z["feats"], strict=True))
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                known = dict(zip(z["ids"].tolist(), z["feats"], strict=True))
+        except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile):
+            known = {}  # a damaged or foreign cache is derived data: computed again and replaced atomically
     missing = [i for i in ds.image_ids.tolist() if i not in known]
     if missing:
         sub = PoseDataset(root, split_name, parts, transform=prep, decode_size=size, ids=missing)

@@ -96,11 +96,16 @@ def add_section(json_path: str | Path, section: dict[str, Any], html_path: str |
     check_section(section)
     path = Path(json_path)
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise LsiError(f"{path}: no report here (write one with 'lsi validate --json')") from None
     except json.JSONDecodeError as e:
         raise LsiError(f"{path}:{e.lineno}: expected a JSON report, found invalid JSON ({e.msg})") from None
+    except UnicodeDecodeError as e:
+        raise LsiError(f"{path}: expected a JSON report (UTF-8), found the byte 0x{e.object[e.start]:02x} at "
+                       f"offset {e.start}") from None
+    except RecursionError:
+        raise LsiError(f"{path}: expected a JSON report, found JSON nested too deeply") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("sections"), list):
         raise LsiError(f"{path}: expected a report with a 'sections' list")
     full = {"text": [], "tables": [], "figures": [], **section}

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from kit import assert_refused, lsi, snapshot
 from test_fourseasons import HAND, write_recording
@@ -62,3 +63,37 @@ def test_kapture_rigs_txt_that_is_a_link_loop_is_not_taken_as_absent(tmp_path):
     (src / "sensors" / "rigs.txt").unlink()
     (src / "sensors" / "rigs.txt").symlink_to(src / "sensors" / "rigs.txt")
     assert_refused(lsi("convert", "kapture", src, tmp_path / "out"), "rigs.txt", "found a link loop")
+
+
+@pytest.mark.parametrize("data, text", [(b"\x82\xffgarbage", "found the byte 0x82 at offset 0"),
+                                        (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
+                                        (b"{\"a\": ", "invalid JSON")])
+def test_a_broken_report_that_evaluate_adds_to_is_refused_naming_it(tmp_path, data, text):
+    """``lsi evaluate --report FILE`` goes through add_section: a non-UTF-8 report was a UnicodeDecodeError."""
+    from lsi_tools.core.errors import LsiError
+    from lsi_tools.validate.report import add_section
+
+    (tmp_path / "r.json").write_bytes(data)
+    with pytest.raises(LsiError, match="r.json") as e:
+        add_section(tmp_path / "r.json", {"id": "x", "title": "X"})
+    assert text in str(e.value) and (tmp_path / "r.json").read_bytes() == data
+
+
+def test_a_damaged_feature_cache_is_computed_again_not_a_crash(tmp_path):
+    torch = pytest.importorskip("torch")
+    from torch_fakes import image_dataset
+
+    from lsi_tools.torch.features import _cache_file, cached_features
+
+    class Flat(torch.nn.Module):  # 1280 features from the mean colour: no weights to load
+        def forward(self, x):
+            return x.mean((2, 3)).repeat(1, 427)[:, :1280]
+
+    root = image_dataset(tmp_path, ["train", "test"] * 3, h=16, w=16)
+    cache = _cache_file(root, 16, 16, 1, 0)
+    cache.parent.mkdir(parents=True)
+    cache.write_bytes(b"\x93NUMPY garbage, not an npz")
+    ids, feats = cached_features(root, "s", ["train"], 1, 16, 16, 0, Flat)
+    assert feats.shape == (3, 1, 1280) and np.isfinite(feats).all()
+    with np.load(cache) as z:  # replaced by a good cache
+        assert sorted(z["ids"].tolist()) == sorted(ids.tolist())
