@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from lsi_tools.core.checks import check_frames, check_manifest, split_rows
+from lsi_tools.core.checks import check_frames, check_manifest, check_split_info, split_rows
 from lsi_tools.core.errors import LsiError, ValidationError
 from lsi_tools.core.intrinsics import check_intrinsics
 from lsi_tools.core.io import FRAMES, Dataset, file_sha256, read_dataset, read_split
@@ -66,6 +66,7 @@ def open_split_rows(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any], n
     table, info = read_split(ds.root, name)
     where = f"{ds.root}/splits/{name}.parquet"
     problems, rows = split_rows(table, ds.frames)
+    problems = problems + (check_split_info(info) if info is not None else [])
     if problems or rows is None:
         raise ValidationError([f"{where}: {p}" for p in problems])
     if not isinstance(info, dict) or info.get("name") != name:

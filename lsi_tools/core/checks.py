@@ -118,6 +118,12 @@ def check_frames(frames: pa.Table, columns: Sequence[str] | None = None) -> list
         bad = ~np.isnan(v) & (v <= 0)
         if bad.any():
             out.append(rows_finding("error", f"bad-{name}", f"non-positive image {name}", bad, ids))
+    if "upright_quarter_turns" in have:
+        turns = frames.column("upright_quarter_turns").to_numpy(zero_copy_only=False).astype(float)
+        bad = ~np.isnan(turns) & ((turns < 0) | (turns > 3))  # np.rot90 k: 0..3 (null for ceiling cameras)
+        if bad.any():
+            out.append(rows_finding("error", "bad-upright-quarter-turns", "upright_quarter_turns outside 0..3", bad,
+                                    ids))
     return out
 
 
@@ -243,6 +249,19 @@ def check_manifest(manifest: Any) -> list[Finding]:
     return out
 
 
+def check_split_info(info: Any) -> list[str]:
+    """The split's lsi_split metadata, as far as readers use it: an object whose 'params', 'achieved' and
+    'dataset' are objects, with finite numbers in 'params' (a hand-edited or foreign file crashed readers)."""
+    if not isinstance(info, dict):
+        return [f"metadata lsi_split should be a JSON object, found {type(info).__name__}"]
+    out = [f"metadata lsi_split: {k!r} should be an object, found {type(info[k]).__name__}"
+           for k in ("params", "achieved", "dataset") if info.get(k) is not None and not isinstance(info[k], dict)]
+    params = info["params"] if isinstance(info.get("params"), dict) else {}
+    out += [f"metadata lsi_split: params.{k} = {v!r} is not a finite number" for k, v in params.items()
+            if isinstance(v, float) and not np.isfinite(v)]
+    return out
+
+
 def check_split_table(table: pa.Table, frames: pa.Table | None) -> list[str]:
     """A split table: string columns image_id and split, unique ids, known labels, ids that are frames."""
     return split_rows(table, frames)[0]
@@ -261,6 +280,8 @@ def split_rows(table: pa.Table, frames: pa.Table | None) -> tuple[list[str], np.
             return [f"column {col!r} has {table.column(col).null_count} null value(s)"], None
     problems = []
     ids = table.column("image_id")
+    if not len(ids):
+        problems.append("no rows: the split names no image")
     rows = missing = None
     if frames is not None:
         at = pc.index_in(ids, value_set=frames.column("image_id"))

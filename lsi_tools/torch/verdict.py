@@ -111,7 +111,7 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
         if pool is not None:
             pool.shutdown(cancel_futures=True)
     splits = {split_name: first}
-    if cname is not None:
+    if cname is not None and cpath is not None:
         stage(f"evaluate {cname}")
         splits[cname] = evaluate(root, cname, cpath, methods=methods, on_stage=on_stage, **kw)
     return {"split": split_name, "control": cname, "splits": splits,

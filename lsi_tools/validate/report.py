@@ -96,11 +96,16 @@ def add_section(json_path: str | Path, section: dict[str, Any], html_path: str |
     check_section(section)
     path = Path(json_path)
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise LsiError(f"{path}: no report here (write one with 'lsi validate --json')") from None
     except json.JSONDecodeError as e:
         raise LsiError(f"{path}:{e.lineno}: expected a JSON report, found invalid JSON ({e.msg})") from None
+    except UnicodeDecodeError as e:
+        raise LsiError(f"{path}: expected a JSON report (UTF-8), found the byte 0x{e.object[e.start]:02x} at "
+                       f"offset {e.start}") from None
+    except RecursionError:
+        raise LsiError(f"{path}: expected a JSON report, found JSON nested too deeply") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("sections"), list):
         raise LsiError(f"{path}: expected a report with a 'sections' list")
     full = {"text": [], "tables": [], "figures": [], **section}
@@ -236,7 +241,12 @@ def draw(plot: dict[str, Any], section: dict[str, Any]) -> dict[str, Any]:
 
 
 def _map(plot: dict[str, Any]) -> dict[str, Any]:
-    xy, d, labels = np.asarray(plot["xy"]), np.asarray(plot["dir"]), np.asarray(plot["labels"])
+    xy, d, labels = np.asarray(plot["xy"], float), np.asarray(plot["dir"], float), np.asarray(plot["labels"])
+    if len(xy):  # a NaN/inf pose is reported as an error already; the map draws the others (its extent must be finite)
+        ok = np.isfinite(xy).all(1) & np.isfinite(d.reshape(len(d), -1)).all(1)
+        xy, d, labels = xy[ok], d[ok], labels[ok]
+        if "latlon" in plot:
+            plot = {**plot, "latlon": np.asarray(plot["latlon"], np.float64)[ok]}
     rng = np.random.default_rng(0)
     names = [n for n in (*COLOURS, *sorted(set(labels.tolist()) - set(COLOURS))) if np.any(labels == n)]
     # One sampling rate for all labels keeps the picture's densities true; a small label keeps at
