@@ -250,3 +250,27 @@ def test_cli_verdict_with_sift_on_a_rendered_navvis_capture(tmp_path, capsys):
     c = out["splits"]["sp-control"]["methods"]["structure (sift)"]
     assert c["placed_share"] >= 0.5 and c["median_position_m"] is not None and c["median_position_m"] < 0.25
 
+
+
+def test_train_and_evaluate_refuse_bad_targets_before_any_work(tmp_path, capsys):
+    from lsi_tools.cli import main
+
+    root = image_dataset(tmp_path, labels_every_fifth(10), h=8, w=8)
+    (tmp_path / "adir").mkdir()
+    assert main(["train", str(root), "--split", "s", "--model", ""]) == 2               # bad usage, not exit 1
+    assert main(["train", str(root), "--split", "s", "--model", str(tmp_path / "adir"), "--overwrite"]) == 1
+    err = capsys.readouterr().err
+    assert "is a folder" in err and "Traceback" not in err
+    assert not (root / "cache").exists()                                                # refused before features
+    model = tmp_path / "m.pt"
+    model.write_bytes(b"not a model")
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"split": "official", "sections": []}))
+    bad = tmp_path / "bad.json"
+    bad.write_bytes(b"\xff\xfe{}")
+    for report, needle in ((other, "not of 's'"), (bad, "byte 0xff at offset 0")):
+        capsys.readouterr()
+        assert main(["evaluate", str(root), "--split", "s", "--model", str(model), "--report", str(report)]) == 1
+        err = capsys.readouterr().err
+        assert needle in err and len(err.strip().splitlines()) == 1, err
+        assert not model.with_suffix(".eval.json").exists()                            # nothing half-written

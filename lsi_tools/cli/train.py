@@ -8,10 +8,11 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import os
 from pathlib import Path
 
 from lsi_tools.cli._console import out, progress, say
-from lsi_tools.core.values import fraction, int_in, non_negative_float, positive_float, safe_name
+from lsi_tools.core.values import fraction, int_in, non_negative_float, path_arg, positive_float, safe_name
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "is chosen on a validation part carved from the TRAINING split by location.")
     p.add_argument("out", metavar="OUT", type=Path, help="dataset folder")
     p.add_argument("--split", required=True, type=safe_name, help="split name (splits/NAME.parquet)")
-    p.add_argument("--model", type=Path, default=None, help="model file (default OUT/models/SPLIT-HEAD.pt)")
+    p.add_argument("--model", type=path_arg, default=None, help="model file (default OUT/models/SPLIT-HEAD.pt)")
     p.add_argument("--head", choices=["lstm", "linear"], default="lstm")
     p.add_argument("--epochs", type=int_in(1, 100_000), default=100,
                    help="most epochs of the selection run (default 100; --patience stops it earlier)")
@@ -59,24 +60,24 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "(tables, error curves, half-turn cases) to the validation report.")
     e.add_argument("out", metavar="OUT", type=Path, help="dataset folder")
     e.add_argument("--split", required=True, type=safe_name)
-    e.add_argument("--model", required=True, type=Path, help="model file written by 'lsi train'")
+    e.add_argument("--model", required=True, type=path_arg, help="model file written by 'lsi train'")
     e.add_argument("--methods", type=method_list, default=None,
                    help="comma-separated subset of regressor,retrieval,sift,oracle,mean (default: all; sift "
                    "needs the [colmap] extra)")
-    e.add_argument("--intrinsics", type=Path, default=None, metavar="RIG",
+    e.add_argument("--intrinsics", type=path_arg, default=None, metavar="RIG",
                    help="for sift on a dataset without intrinsics (NavVis Indoor publishes none): a rig file as "
                    "'lsi convert rig --rig' reads it, whose camera ids are the dataset's")
     e.add_argument("--control", type=safe_name, default=None, help="control split name (default SPLIT-control)")
-    e.add_argument("--control-model", type=Path, default=None,
+    e.add_argument("--control-model", type=path_arg, default=None,
                    help="model trained on the control split (default beside --model; trained when missing)")
     e.add_argument("--no-control", action="store_true", help="evaluate the split alone")
-    e.add_argument("--json", type=Path, default=None, help="metrics file (default: next to the model)")
-    e.add_argument("--report", type=Path, default=None, metavar="JSON",
+    e.add_argument("--json", type=path_arg, default=None, help="metrics file (default: next to the model)")
+    e.add_argument("--report", type=path_arg, default=None, metavar="JSON",
                    help="validation report JSON (from 'lsi validate --json') to add the section to")
-    e.add_argument("--html", type=Path, default=None, help="with --report: the HTML page to re-render")
-    e.add_argument("--control-report", type=Path, default=None, metavar="JSON",
+    e.add_argument("--html", type=path_arg, default=None, help="with --report: the HTML page to re-render")
+    e.add_argument("--control-report", type=path_arg, default=None, metavar="JSON",
                    help="the control split's validation report JSON, to add the same section to")
-    e.add_argument("--control-html", type=Path, default=None, help="with --control-report: its HTML page")
+    e.add_argument("--control-html", type=path_arg, default=None, help="with --control-report: its HTML page")
     e.add_argument("--workers", type=int_in(0, 256), default=0)
     e.add_argument("--overwrite", action="store_true", help="replace an existing metrics file (and control model)")
     e.add_argument("-q", "--quiet", action="store_true")
@@ -91,6 +92,7 @@ def run_train(args: argparse.Namespace) -> int:
     path = args.model or args.out / "models" / f"{args.split}-{args.head}.pt"
     if path.exists() and not args.overwrite:
         raise OutputExistsError(path)
+    _writable_file(path)
     cfg = TrainConfig(model=ModelConfig(head=args.head), epochs=args.epochs, batch_size=args.batch_size,
                       lr=args.lr, beta=args.beta, views=args.views, val_fraction=args.val_fraction,
                       val_min_gap=args.val_min_gap, val_region_size=args.val_region_size, seed=args.seed,
@@ -131,6 +133,35 @@ def method_list(text: str) -> tuple[str, ...]:
     return names
 
 
+def _writable_file(path: Path) -> None:
+    """Refuse, before any work, a file target that cannot be written: a folder, under a file, read-only."""
+    from lsi_tools.core.errors import LsiError
+
+    if path.is_dir():
+        raise LsiError(f"{path}: is a folder; expected a file to write")
+    parent = next((p for p in [path.parent, *path.parent.parents] if p.exists()), Path("."))
+    if not parent.is_dir():
+        raise LsiError(f"{path}: cannot be written: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise LsiError(f"{path}: cannot be written: {parent} is not writable (read-only or no permission)")
+
+
+def _check_reports(args: argparse.Namespace) -> None:
+    """The reports to add to must be readable lsi reports of the right split, checked before any work."""
+    from lsi_tools.core.errors import LsiError
+    from lsi_tools.validate.report import read_report
+
+    control = args.control or f"{args.split}-control"
+    for path, split in ((args.report, args.split), (args.control_report, control)):
+        if path is None:
+            continue
+        doc = read_report(path)
+        if doc.get("split") not in (None, split):
+            raise LsiError(f"{path}: a report of split {doc.get('split')!r}, not of {split!r}; adding the verdict "
+                           "of another split to it would mislabel it")
+        _writable_file(path)
+
+
 def _has_intrinsics(root: Path) -> bool:
     """Whether any frame of the dataset has a camera model (only that column is read)."""
     import pyarrow.parquet as pq
@@ -164,6 +195,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     path = args.json or args.model.with_suffix(".eval.json")
     if path.exists() and not args.overwrite:
         raise OutputExistsError(path)
+    _writable_file(path)
+    _check_reports(args)
     if args.control_report is not None and args.no_control:
         raise UsageError("--control-report needs the control split (drop --no-control)")
     methods = args.methods or METHODS

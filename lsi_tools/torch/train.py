@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -308,7 +309,9 @@ def load_model(path: str | Path) -> TrainResult:
     if not path.is_file():
         raise LsiError(f"{path}: no such model file (make one with 'lsi train')")
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns about foreign files; the error below says it once
+            warnings.simplefilter("ignore")
+            blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many kinds for a file that is not one of its own
         raise LsiError(f"{path}: not a model written by 'lsi train' ({type(e).__name__})") from None
     meta = blob.get("meta", {}) if isinstance(blob, dict) else {}

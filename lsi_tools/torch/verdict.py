@@ -44,7 +44,8 @@ def ensure_control(root: str | Path, split_name: str, name: str | None = None) -
     ds = open_dataset(root)
     _, info = open_split(ds, split_name)
     params = info.get("params", {})
-    share = info.get("achieved", {}).get("test_fraction_locations") or params.get("test_fraction") or 0.2
+    # The share the split asked for (what a user would give the control), else what it achieved.
+    share = params.get("test_fraction") or info.get("achieved", {}).get("test_fraction_locations") or 0.2
     share = float(round(share, 3))
     name = name or control_name(split_name)
     if name == split_name:

@@ -89,12 +89,9 @@ def check_section(section: Any) -> None:
             raise LsiError(f"report section {section['id']!r}: figure {i} needs a 'png_base64' string")
 
 
-def add_section(json_path: str | Path, section: dict[str, Any], html_path: str | Path | None = None
-                ) -> dict[str, Any]:
-    """Add ``section`` to the report at ``json_path`` (replacing one with the same id), rewrite the JSON
-    and, if ``html_path`` is given, re-render the HTML page from it. Returns the updated document."""
-    check_section(section)
-    path = Path(json_path)
+def read_report(path: str | Path) -> dict[str, Any]:
+    """The JSON document of a report written by 'lsi validate --json' (LsiError naming the file otherwise)."""
+    path = Path(path)
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -108,6 +105,16 @@ def add_section(json_path: str | Path, section: dict[str, Any], html_path: str |
         raise LsiError(f"{path}: expected a JSON report, found JSON nested too deeply") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("sections"), list):
         raise LsiError(f"{path}: expected a report with a 'sections' list")
+    return doc
+
+
+def add_section(json_path: str | Path, section: dict[str, Any], html_path: str | Path | None = None
+                ) -> dict[str, Any]:
+    """Add ``section`` to the report at ``json_path`` (replacing one with the same id), rewrite the JSON
+    and, if ``html_path`` is given, re-render the HTML page from it. Returns the updated document."""
+    check_section(section)
+    path = Path(json_path)
+    doc = read_report(path)
     full = {"text": [], "tables": [], "figures": [], **section}
     ids = [s.get("id") for s in doc["sections"]]
     if full["id"] in ids:
