@@ -130,3 +130,22 @@ def test_stale_temporaries_of_dead_writers_are_removed(big_csv, tmp_path):
     mine.mkdir()
     assert subprocess.run(convert_cmd(big_csv, out)).returncode == 0
     assert not junk.exists() and mine.exists()
+
+
+def test_a_signal_between_the_builder_and_its_block_leaves_no_temporary(tmp_path):
+    """A signal can land after atomic_dir has made its folder but before the with-block runs (no except of
+    the builder sees it); the CLI then removes every temporary still registered (remove_live)."""
+    from lsi_tools.core.atomic import LIVE, atomic_dir, atomic_file, remove_live
+
+    out = tmp_path / "out"
+    builder = atomic_dir(out)
+    tmp = builder.__enter__()               # the folder exists; the block never starts (as if interrupted here)
+    (tmp / "half.txt").write_text("x")
+    writer = atomic_file(tmp_path / "r.json")  # kept: a dropped builder is closed (and cleans up) at once
+    f = writer.__enter__()
+    f.write_text("{")
+    assert tmp.is_dir() and f.is_file() and {tmp, f} <= LIVE
+    remove_live()
+    assert not tmp.exists() and not f.exists() and not out.exists() and not ({tmp, f} & LIVE)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in tmp_path.iterdir()
+                                                                if p.name.endswith(".lock"))

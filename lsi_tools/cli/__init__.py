@@ -26,6 +26,7 @@ from rich.markup import escape
 from lsi_tools import __version__
 from lsi_tools.cli._console import err
 from lsi_tools.cli._guard import check_destinations, normalise_argv, require_extras
+from lsi_tools.core.atomic import remove_live
 from lsi_tools.core.errors import LsiError, UsageError, ValidationError
 
 COMMAND_MODULES: tuple[str, ...] = (
@@ -173,8 +174,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         _error((f"{where}: " if where else "") + (e.strerror or str(e)) + " (nothing was left half-written)")
         return 1
     except KeyboardInterrupt:
+        remove_live()
         err.print("interrupted (nothing was left half-written)")
         return 130
     except Terminated as e:
+        remove_live()
         err.print(f"terminated by {signal.Signals(e.signum).name} (nothing was left half-written)")
         return 128 + e.signum

@@ -33,6 +33,7 @@ log = logging.getLogger(__name__)
 MARKER = ".lsi-output"  # written into every folder lsi makes: --overwrite replaces only folders that carry it
 # Folders lsi made before the marker existed, recognised by what they hold.
 _OLD_MARKERS = ("dataset.json", "ground_truth.parquet")
+LIVE: set[Path] = set()  # temporaries being built by this process
 _TMP_RE = re.compile(r"\.tmp-(\d+)-[0-9a-f]{8}$")
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
@@ -169,12 +170,27 @@ def atomic_file(path: str | Path, overwrite: bool = True, lock: bool = False) ->
             raise LsiError(f"{path}: exists and is not a regular file (a folder or a device?); refusing to "
                            "replace it")
         tmp = _tmp_sibling(path)
+        LIVE.add(tmp)
         try:
             yield tmp
             os.replace(tmp, path)
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise
+        finally:
+            LIVE.discard(tmp)
+
+
+def remove_live() -> None:
+    """Remove every temporary this process is still building (the CLI calls it when a signal ends a run: a
+    signal can land where no ``except`` of the builder sees it, e.g. between its ``yield`` and the block)."""
+    for tmp in list(LIVE):
+        if tmp.is_dir() and not tmp.is_symlink():
+            shutil.rmtree(tmp, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                tmp.unlink(missing_ok=True)
+        LIVE.discard(tmp)
 
 
 @contextmanager
@@ -196,14 +212,17 @@ def atomic_dir(out: str | Path, overwrite: bool = False) -> Iterator[Path]:
         if out.exists():
             _refuse_foreign(out)
         tmp = _tmp_sibling(out)
-        tmp.mkdir()
+        LIVE.add(tmp)  # before it exists: a signal between mkdir and the block still finds it (remove_live)
         try:
+            tmp.mkdir()
             yield tmp
             (tmp / MARKER).write_text("written by lsi_tools; --overwrite may replace this folder\n")
             _replace_dir(tmp, out)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
+        finally:
+            LIVE.discard(tmp)
 
 
 def _refuse_foreign(out: Path) -> None:
