@@ -149,3 +149,18 @@ def test_a_signal_between_the_builder_and_its_block_leaves_no_temporary(tmp_path
     assert not tmp.exists() and not f.exists() and not out.exists() and not ({tmp, f} & LIVE)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in tmp_path.iterdir()
                                                                 if p.name.endswith(".lock"))
+
+
+def test_remove_live_releases_a_lock_whose_writer_never_finished(tmp_path):
+    from lsi_tools.core.atomic import HELD, remove_live, target_lock
+
+    out = tmp_path / "out"
+    holder = target_lock(out)
+    holder.__enter__()                      # held, as when a signal stops the writer inside its block
+    lock = tmp_path / ".out.lock"
+    assert lock.is_file() and lock in HELD
+    remove_live()
+    assert not lock.exists() and lock not in HELD
+    with target_lock(out):                  # free again for the next writer
+        assert lock.is_file()
+    assert not lock.exists()

@@ -22,6 +22,7 @@ import logging
 import os
 import re
 import shutil
+import signal
 import uuid
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -34,6 +35,8 @@ MARKER = ".lsi-output"  # written into every folder lsi makes: --overwrite repla
 # Folders lsi made before the marker existed, recognised by what they hold.
 _OLD_MARKERS = ("dataset.json", "ground_truth.parquet")
 LIVE: set[Path] = set()  # temporaries being built by this process
+HELD: dict[Path, int] = {}  # lock files this process holds -> their descriptors
+_STOPS = {signal.SIGTERM, signal.SIGHUP, signal.SIGINT}
 _TMP_RE = re.compile(r"\.tmp-(\d+)-[0-9a-f]{8}$")
 _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
@@ -80,6 +83,8 @@ def target_lock(path: Path) -> Iterator[None]:
     removed meanwhile notices (the path no longer names its inode) and locks the new one instead."""
     lock = path.parent / f".{path.name}.lock"
     fd, locked = -1, False
+    # Signals wait while the lock is taken and registered, so an interrupted run always knows its lock file.
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS) if hasattr(signal, "pthread_sigmask") else None
     try:
         while True:
             fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
@@ -98,15 +103,23 @@ def target_lock(path: Path) -> Iterator[None]:
                 break
             os.close(fd)  # locked a file another writer removed: take the one that is there now
             fd, locked = -1, False
+        HELD[lock] = fd
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+            mask = None
         yield
     finally:
-        if locked:  # only the holder removes the lock file (never another writer's)
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        if HELD.pop(lock, None) is not None:  # only the holder removes the lock file (never another writer's)
             with contextlib.suppress(OSError):
                 os.unlink(lock)
-        if fd >= 0:
             os.close(fd)  # releases the lock
+        elif not locked and fd >= 0:  # opened, never locked (another writer holds it)
+            os.close(fd)
+        # locked but no longer in HELD: remove_live already removed and released it
 
 
 def _libc_renameat2():  # type: ignore[no-untyped-def]
@@ -191,6 +204,12 @@ def remove_live() -> None:
             with contextlib.suppress(OSError):
                 tmp.unlink(missing_ok=True)
         LIVE.discard(tmp)
+    for lock, fd in list(HELD.items()):  # locks whose writer never reached its finally: remove, then release
+        with contextlib.suppress(OSError):
+            os.unlink(lock)
+        with contextlib.suppress(OSError):
+            os.close(fd)
+        HELD.pop(lock, None)
 
 
 @contextmanager
