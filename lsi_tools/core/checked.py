@@ -78,3 +78,22 @@ def open_split_rows(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any], n
                        f"since?); make the split again with 'lsi split {ds.root} --name {name} ...'")
     log.info("read %s: %d images (checked)", where, table.num_rows)
     return table, info, rows
+
+
+def frame_rows(frames: pa.Table, split_table: pa.Table) -> np.ndarray:
+    """For every row of the split table, its row in ``frames`` (one hash lookup of all ids)."""
+    import pyarrow.compute as pc
+
+    rows = pc.index_in(split_table.column("image_id"), value_set=frames.column("image_id"))
+    if rows.null_count:
+        raise LsiError(f"the split names {rows.null_count} image_id(s) that frames.parquet does not have "
+                       "(was the dataset converted again after the split was made?)")
+    return rows.to_numpy(zero_copy_only=False).astype(np.int64)
+
+
+def select_split(frames: pa.Table, split_table: pa.Table, parts: Sequence[str]) -> np.ndarray:
+    """Row indices into ``frames`` of the images whose split label is in ``parts`` (in frames order)."""
+    import pyarrow.compute as pc
+
+    labels = split_table.filter(pc.is_in(split_table.column("split"), value_set=pa.array(list(parts))))
+    return np.sort(frame_rows(frames, labels))

@@ -27,9 +27,8 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
-from lsi_tools.core.checked import open_dataset, open_split
+from lsi_tools.core.checked import open_dataset, open_split, select_split
 from lsi_tools.core.errors import LsiError, MissingExtraError
 from lsi_tools.core.geometry import invert, optical_axis, quat_canonical, quat_to_matrix
 from lsi_tools.core.schema import column_array, pose_arrays
@@ -37,15 +36,6 @@ from lsi_tools.localize.features import SIFT_DEFAULTS, Features, bow_vectors, ex
 
 Intrinsics = tuple[str, int, int, Sequence[float]]  # COLMAP model name, width, height, params
 EPIPOLAR_PX = 2.0  # largest Sampson error (pixels) of a training match under the known poses
-
-
-def split_rows(frames: pa.Table, split_table: pa.Table, part: str) -> np.ndarray:
-    """Sorted frame-table rows of the split's ``part`` images (the rows ``torch.dataset.select_split`` gives)."""
-    ids = split_table.filter(pc.equal(split_table.column("split"), part)).column("image_id")
-    rows = pc.index_in(ids, value_set=frames.column("image_id"))
-    if rows.null_count:
-        raise LsiError(f"the split names {rows.null_count} image_id(s) that frames.parquet does not have")
-    return np.sort(rows.to_numpy(zero_copy_only=False).astype(np.int64))
 
 
 def _cameras(frames: pa.Table, rows: np.ndarray, override: Mapping[str, Intrinsics] | None, where: Path
@@ -216,7 +206,7 @@ def structure_baseline(root: str | Path, split_name: str, work_dir: str | Path, 
     ``features.SIFT_DEFAULTS``; its ``extractor`` "auto" is OpenCV's SIFT where cv2 is installed (3x cheaper,
     the same accuracy on the demo), else pycolmap's.
 
-    Returns ``rows_train`` / ``rows_test`` (sorted frame-table rows, as ``torch.dataset.select_split``) and
+    Returns ``rows_train`` / ``rows_test`` (sorted frame-table rows, as ``core.checked.select_split``) and
     per test row: ``q`` (N, 4) world_from_cam wxyz (w >= 0) and ``t`` (N, 3), NaN where not localised,
     ``ok``, ``n_inliers``, ``n_matches`` (2D-3D candidates); the model's ``points_xyz`` (P, 3) float64 and
     ``points_rgb`` (P, 3) uint8; ``extractor`` used; ``counts``; ``seconds`` and ``cpu_seconds`` per stage.
@@ -244,7 +234,7 @@ def _run(pycolmap: Any, root: Path, split_name: str, work: Path, train_pairs_per
     ds = open_dataset(root)
     split_table, _ = open_split(ds, split_name)
     frames = ds.frames
-    rows_tr, rows_te = split_rows(frames, split_table, "train"), split_rows(frames, split_table, "test")
+    rows_tr, rows_te = select_split(frames, split_table, ["train"]), select_split(frames, split_table, ["test"])
     if not len(rows_tr) or not len(rows_te):
         raise LsiError(f"split {split_name!r} of {root} needs both 'train' and 'test' images")
     if (query_global is None) != (train_global is None):

@@ -26,7 +26,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import torch
 
-from lsi_tools.core.checked import open_dataset, open_split_rows
+from lsi_tools.core.checked import open_dataset, open_split_rows, select_split
 from lsi_tools.core.columns import StringColumn
 from lsi_tools.core.errors import LsiError, UsageError
 from lsi_tools.core.io import FRAMES
@@ -44,24 +44,9 @@ DATASET_COLUMNS = ("image_id", "image_path", "world_from_cam_q", "world_from_cam
                    "width", "height", "upright_quarter_turns")
 
 
-def _split_rows(frames: pa.Table, split_table: pa.Table) -> np.ndarray:
-    """For every row of the split table, its row in ``frames`` (one hash lookup of all ids)."""
-    rows = pc.index_in(split_table.column("image_id"), value_set=frames.column("image_id"))
-    if rows.null_count:
-        raise LsiError(f"the split names {rows.null_count} image_id(s) that frames.parquet does not have "
-                       "(was the dataset converted again after the split was made?)")
-    return rows.to_numpy(zero_copy_only=False).astype(np.int64)
-
-
 def _labelled(split_table: pa.Table, parts: Sequence[str]) -> np.ndarray:
     return np.asarray(pc.is_in(split_table.column("split"), value_set=pa.array(list(parts))
                                ).to_numpy(zero_copy_only=False), dtype=bool)
-
-
-def select_split(frames: pa.Table, split_table: pa.Table, parts: Sequence[str]) -> np.ndarray:
-    """Row indices into ``frames`` of the images whose split label is in ``parts`` (in frames order)."""
-    labels = split_table.filter(pc.is_in(split_table.column("split"), value_set=pa.array(list(parts))))
-    return np.sort(_split_rows(frames, labels))
 
 
 def _stats(t: np.ndarray) -> dict[str, Any]:
