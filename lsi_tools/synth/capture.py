@@ -40,6 +40,7 @@ ANGLE_RAD = -0.61          # [E, N] = Rz(angle) @ p_world[:2]: the floor is not 
 Z_OFFSET_M = 519.0         # height = p_world.z + this ("height above ground" of a made-up site)
 RIG_ID = "synth-trolley"
 JPEG_QUALITY = 90
+RENDER_THREADS = 3         # locations rendered at once: about 1.8x on 2 cores (benchmarks/RESULTS.md)
 GROUND_TRUTH_DOC = (
     "One row per image. world_from_cam_q (w, x, y, z, w >= 0) and world_from_cam_t (camera centre, m) map "
     "OpenCV camera points into the world frame, which is the scan/SLAM frame and the NavVis root frame "
@@ -90,29 +91,30 @@ def synthesize(dest: str | Path, locations: int = 80, image_size: tuple[int, int
 
 def _render_all(root: Path, scan: str, renderer: Renderer, q: np.ndarray, t: np.ndarray, params: np.ndarray,
                 width: int, height: int, n_cams: int, on_location: Callable[[int], None] | None) -> None:
-    """Render location by location; JPEG encoding runs on a worker thread, overlapping the next cast."""
+    """Render and JPEG-encode location by location on a few threads (numpy's array passes, open3d's ray
+    casts and Pillow's encoder all release the GIL). Each location's images depend only on its poses, so the
+    files are the same bytes whatever the thread count; progress is reported in location order."""
     from PIL import Image
 
     img_dir = root / "images" / scan
     img_dir.mkdir(parents=True)
 
-    def save(loc: int, imgs: np.ndarray) -> None:
+    def one(loc: int) -> None:
+        sl = slice(loc * n_cams, (loc + 1) * n_cams)
+        imgs, _ = renderer.render(q[sl], t[sl], params, width, height)
         for k, im in enumerate(imgs):
             Image.fromarray(im).save(img_dir / f"{loc:05d}-cam{k}.jpg", quality=JPEG_QUALITY)
 
     n = len(q) // n_cams
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        pending = []
-        for loc in range(n):
-            sl = slice(loc * n_cams, (loc + 1) * n_cams)
-            imgs, _ = renderer.render(q[sl], t[sl], params, width, height)
-            pending.append(pool.submit(save, loc, imgs))
-            if len(pending) > 2:
-                pending.pop(0).result()
+    pool = ThreadPoolExecutor(max_workers=RENDER_THREADS)
+    try:
+        pending = [pool.submit(one, loc) for loc in range(n)]
+        for job in pending:
+            job.result()
             if on_location is not None:
                 on_location(1)
-        for p in pending:
-            p.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)  # on an error, no thread writes after the caller's cleanup
 
 
 def _write_capture(root: Path, n: int, width: int, height: int, seed: int,
