@@ -55,7 +55,9 @@ def load_backbone() -> PooledBackbone:
     net.eval()
     for p in net.parameters():
         p.requires_grad_(False)
-    return PooledBackbone(net).eval()
+    # Channels-last weights (and inputs, in extract_features): oneDNN's depthwise convolutions run 1.5x
+    # faster on CPU in that layout (benchmarks/RESULTS.md); the features agree with NCHW's to ~1e-5.
+    return PooledBackbone(net.to(memory_format=torch.channels_last)).eval()
 
 
 def view_offsets(image_id: str, shape: tuple[int, int], crop: int, views: int, seed: int) -> np.ndarray:
@@ -91,7 +93,7 @@ def extract_features(dataset: torch.utils.data.Dataset, backbone: torch.nn.Modul
                 for top, left in view_offsets(target["image_id"], tuple(img.shape[-2:]), crop, views, seed):
                     crops.append(img[:, top:top + crop, left:left + crop])
                 index.append(target["index"])
-            x = (torch.stack(crops) - mean) / std
+            x = ((torch.stack(crops) - mean) / std).contiguous(memory_format=torch.channels_last)
             feats = backbone(x).numpy().reshape(len(index), views, FEATURE_DIM)
             out[np.asarray(index)] = feats
             if on_image is not None:
