@@ -274,3 +274,27 @@ def test_train_and_evaluate_refuse_bad_targets_before_any_work(tmp_path, capsys)
         err = capsys.readouterr().err
         assert needle in err and len(err.strip().splitlines()) == 1, err
         assert not model.with_suffix(".eval.json").exists()                            # nothing half-written
+
+
+def test_refit_beside_the_selection_equals_the_refit_after_it(tmp_path):
+    # The refit in a second process, in step with the selection run, must end with the very weights of the refit
+    # run on its own afterwards (same seeds, rates and batches; nothing after the chosen epoch counts). Dropout is
+    # on, so the global generator's draws must line up too; patience stops the selection before the last epoch.
+    from lsi_tools.torch.model import ModelConfig
+
+    root = image_dataset(tmp_path, labels_every_fifth(50), h=40, w=40, spacing=0.2)
+    model = ModelConfig(**{**SMALL["model"].to_dict(), "dropout": 0.3})
+    cfg = TrainConfig(**{**SMALL, "epochs": 40, "patience": 3, "model": model})
+    after = train_regressor(root, "s", cfg, backbone=ColourBackbone, parallel=False)
+    beside = train_regressor(root, "s", cfg, backbone=ColourBackbone, parallel=True)
+    assert beside.meta["refit_beside"] and not after.meta["refit_beside"]
+    assert len(after.meta["history"]) < 40                 # patience stopped it: the child had to stop early too
+    assert after.meta["refit_epochs"] == beside.meta["refit_epochs"] == after.meta["best_epoch"] + 1
+    sa, sb = after.model.state_dict(), beside.model.state_dict()
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+    # ... and both are the refit, not the selection run's model (which never saw the validation images).
+    selection = train_regressor(root, "s", TrainConfig(**{**SMALL, "epochs": 40, "patience": 3, "model": model,
+                                                         "refit": False}), backbone=ColourBackbone)
+    assert not all(torch.equal(v, sa[k]) for k, v in selection.model.state_dict().items())

@@ -11,10 +11,7 @@ rotation against the 90 deg chance level of a random heading, and the half-turn 
 
 from __future__ import annotations
 
-import multiprocessing
-import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -74,16 +71,18 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
     model trained on it with the same configuration (made at ``control_model``, default beside the first
     model, unless that file exists). Backbone features are cached per image, so the control reuses them.
 
-    The control's head trains on one thread; with ``background`` (default: when the machine has two cores or
-    more) it trains in a second process while the first split is evaluated (its SIFT baseline is the long
-    part), after its features were computed here. Returns {"split", "control", "splits", "interpretation"}."""
+    With ``background`` (default: when this process may use two cores or more) the control's model trains in
+    a worker process (``lsi_tools.torch.worker``, its refit in one more beside it) while the first split is
+    evaluated (its SIFT baseline is the long part), after its features were computed here.
+    Returns {"split", "control", "splits", "interpretation"}."""
     from lsi_tools.torch.evaluate import METHODS, evaluate
     from lsi_tools.torch.features import cached_features
-    from lsi_tools.torch.train import TrainConfig, load_model, save_model, train_regressor
+    from lsi_tools.torch.train import TrainConfig, load_model, parallel_default, save_model, train_regressor
+    from lsi_tools.torch.worker import Child
 
     methods = methods or METHODS
     stage = on_stage or (lambda _s: None)
-    cname, cpath, job, pool = None, None, None, None
+    cname, cpath, job = None, None, None
     if use_control:
         cname = ensure_control(root, split_name, control)
         meta = load_model(model_path).meta
@@ -93,24 +92,22 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
             cfg = TrainConfig.from_dict(meta["config"])
             feats_kw = {k: v for k, v in kw.items() if k in ("backbone", "on_image")}
             stage(f"train {cname}")
-            use_bg = background if background is not None else (os.cpu_count() or 1) >= 2
+            use_bg = background if background is not None else parallel_default()
             if use_bg:
                 cached_features(root, cname, ["train"], cfg.views, cfg.size, cfg.crop, cfg.seed,
                                 kw.get("backbone", _default_backbone()), kw.get("workers", 0), kw.get("on_image"))
-                pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
-                job = pool.submit(_train_in_child, str(root), cname, cfg.to_dict(), str(cpath), overwrite)
+                job = Child("train", root=str(root), split_name=cname, cfg=cfg.to_dict(), path=str(cpath),
+                            overwrite=overwrite)
             else:
                 save_model(cpath, train_regressor(root, cname, cfg, **feats_kw), overwrite=overwrite)
     try:
         stage(f"evaluate {split_name}")
         first = evaluate(root, split_name, model_path, methods=methods, on_stage=on_stage, **kw)
         if job is not None:
-            failed = job.result()
-            if failed:
-                raise LsiError(failed)
+            job.result()
     finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
+        if job is not None:
+            job.close()  # on a failure here, the child sees its input close and stops, leaving nothing behind
     splits = {split_name: first}
     if cname is not None and cpath is not None:
         stage(f"evaluate {cname}")
@@ -123,18 +120,6 @@ def _default_backbone() -> Callable[[], Any]:
     from lsi_tools.torch.features import load_backbone
 
     return load_backbone
-
-
-def _train_in_child(root: str, split_name: str, cfg: dict[str, Any], path: str, overwrite: bool) -> str | None:
-    """Train and save the control's model (in a spawned process: its features are cached already, so no
-    backbone is loaded). Returns None, or the error's message (exception classes need not pickle)."""
-    from lsi_tools.torch.train import TrainConfig, save_model, train_regressor
-
-    try:
-        save_model(path, train_regressor(root, split_name, TrainConfig.from_dict(cfg)), overwrite=overwrite)
-    except LsiError as e:
-        return str(e)
-    return None
 
 
 def ratio(metrics: dict[str, Any]) -> float | None:

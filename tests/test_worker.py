@@ -1,0 +1,89 @@
+"""The worker processes beside a training run (lsi_tools.torch.worker): usable from a plain script, failures
+reported as one line, and a child whose caller goes away stops without leaving anything behind."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from test_torch_train import SMALL, ColourBackbone, labels_every_fifth  # noqa: E402, F401
+from torch_fakes import image_dataset  # noqa: E402
+
+from lsi_tools.core.errors import LsiError  # noqa: E402
+from lsi_tools.torch.train import TrainConfig, train_regressor  # noqa: E402
+from lsi_tools.torch.worker import Child  # noqa: E402
+
+TESTS = Path(__file__).resolve().parent
+
+
+def test_a_script_without_a_main_guard_can_train_with_the_refit_beside(tmp_path):
+    # multiprocessing's spawn would run this script again in the child and fail; the worker imports only lsi_tools.
+    root = image_dataset(tmp_path / "ds", labels_every_fifth(40), h=40, w=40, spacing=0.2)
+    script = tmp_path / "plain.py"
+    script.write_text(
+        "import sys\n"
+        f"sys.path.insert(0, {str(TESTS)!r})\n"
+        "from test_torch_train import SMALL, ColourBackbone\n"
+        "from lsi_tools.torch.train import TrainConfig, train_regressor\n"
+        f"res = train_regressor({str(root)!r}, 's', TrainConfig(**SMALL), backbone=ColourBackbone, parallel=True)\n"
+        "assert res.meta['refit_beside'] and res.meta['refit_epochs'] >= 1\n"
+        "print('trained', res.meta['refit_epochs'])\n")
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.startswith("trained")
+    assert "Traceback" not in run.stderr
+
+
+def test_a_failing_job_is_one_line_naming_what_failed(tmp_path):
+    child = Child("train", root=str(tmp_path / "nowhere"), split_name="s", cfg=TrainConfig(**SMALL).to_dict(),
+                  path=str(tmp_path / "m.pt"), overwrite=False)
+    try:
+        with pytest.raises(LsiError, match=r"train run in a second process failed: .*nowhere") as e:
+            child.result()
+    finally:
+        child.close()
+    assert "\n" not in str(e.value) and "Traceback" not in str(e.value)
+    assert not (tmp_path / "m.pt").exists()
+    bad = Child("nonsense")
+    try:
+        with pytest.raises(LsiError, match="unknown job 'nonsense'"):
+            bad.result()
+    finally:
+        bad.close()
+
+
+def test_a_child_whose_caller_goes_away_stops_and_leaves_nothing(tmp_path):
+    # Many epochs so the job is still running when its input closes; the model is never written, and no
+    # temporary or lock is left in its folder.
+    root = image_dataset(tmp_path / "ds", labels_every_fifth(40), h=40, w=40, spacing=0.2)
+    cfg = TrainConfig(**{**SMALL, "epochs": 100_000, "patience": None})
+    train_regressor(root, "s", TrainConfig(**SMALL), backbone=ColourBackbone)  # caches the features
+    out = tmp_path / "models"
+    out.mkdir()
+    child = Child("train", root=str(root), split_name="s", cfg=cfg.to_dict(), path=str(out / "m.pt"),
+                  overwrite=False)
+    time.sleep(4)                 # imports done, training under way
+    assert child.proc.poll() is None
+    t = time.perf_counter()
+    child.close()                 # what the caller's exit (or kill) does: the child's input closes
+    assert time.perf_counter() - t < 10 and child.proc.returncode is not None
+    assert list(out.iterdir()) == []
+
+
+def test_the_refit_child_stops_when_the_selection_goes_away(tmp_path):
+    import numpy as np
+
+    cfg = TrainConfig(**{**SMALL, "epochs": 1000})
+    child = Child("refit", feats=np.zeros((8, 2, 1280), np.float32), q=np.tile([1.0, 0, 0, 0], (8, 1)),
+                  t=np.zeros((8, 3)), stats={"t_mean": [0.0, 0.0, 0.0], "scale": 1.0}, cfg=cfg.to_dict())
+    child.send((True, False))     # one verdict, then the selection run 'dies'
+    child.close()
+    assert child.proc.returncode == 1
+    with pytest.raises(LsiError, match="exit code 1"):
+        child.result()
