@@ -119,14 +119,34 @@ def _nearest_to_estimate(t_tr: np.ndarray, t_est: np.ndarray) -> np.ndarray:
     return np.asarray(j, np.int64)
 
 
+def structure_run(root: str | Path, split_name: str, cfg: TrainConfig,
+                  backbone: Callable[[], torch.nn.Module] = load_backbone, workers: int = 0,
+                  on_image: Callable[[int], None] | None = None, work_dir: str | Path | None = None,
+                  intrinsics: dict[str, Any] | None = None,
+                  on_stage: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """The structure (sift) baseline of a split, retrieving with the backbone features of ``cfg`` (view 0,
+    cached): ``localize.structure.structure_baseline``'s result. It uses no regressor, so it can run before
+    the split's model exists."""
+    from lsi_tools.localize.structure import structure_baseline
+
+    root = Path(root)
+    common = (cfg.size, cfg.crop, cfg.seed, backbone, workers, on_image)
+    _, f_tr = cached_features(root, split_name, ["train"], cfg.views, *common)
+    _, f_te = cached_features(root, split_name, ["test"], 1, *common)
+    work = Path(work_dir) if work_dir else root / "cache" / "structure"
+    return structure_baseline(root, split_name, work, query_global=f_te[:, 0], train_global=f_tr[:, 0],
+                              intrinsics=intrinsics, seed=cfg.seed, on_progress=on_stage)
+
+
 def evaluate(root: str | Path, split_name: str, model_path: str | Path,
              backbone: Callable[[], torch.nn.Module] = load_backbone, workers: int = 0,
              on_image: Callable[[int], None] | None = None, methods: Sequence[str] = METHODS,
              work_dir: str | Path | None = None, on_stage: Callable[[str], None] | None = None,
-             intrinsics: dict[str, Any] | None = None) -> dict[str, Any]:
+             intrinsics: dict[str, Any] | None = None, structure: dict[str, Any] | None = None) -> dict[str, Any]:
     """Metrics of the model and the baselines on the split's test images (a JSON-ready dict), with per-image
     errors (``per_image``), the regressor's error on its own training images (``train_methods``) and the
-    half-turn cases (``half_turns``). ``methods`` picks among METHODS (the regressor always runs)."""
+    half-turn cases (``half_turns``). ``methods`` picks among METHODS (the regressor always runs).
+    ``structure``: the split's ``structure_run`` result made earlier (it needs no model), else it runs here."""
     from lsi_tools.core.metrics import pose_errors
 
     unknown = sorted(set(methods) - set(METHODS))
@@ -164,11 +184,9 @@ def evaluate(root: str | Path, split_name: str, model_path: str | Path,
     if "sift" in methods:
         if on_stage is not None:
             on_stage(STRUCTURE)
-        from lsi_tools.localize.structure import structure_baseline
-
         work = Path(work_dir) if work_dir else root / "cache" / "structure"
-        sb = structure_baseline(root, split_name, work, query_global=f_te[:, 0], train_global=f_tr[:, 0],
-                                intrinsics=intrinsics, seed=cfg.seed, on_progress=on_stage)
+        sb = structure if structure is not None else structure_run(
+            root, split_name, cfg, backbone, workers, on_image, work, intrinsics, on_stage)
         if not (np.array_equal(sb["rows_test"], rows_te) and np.array_equal(sb["rows_train"], rows_tr)):
             raise LsiError(f"split {split_name!r}: the structure baseline read other rows than the evaluation")
         sok = np.asarray(sb["ok"], bool)

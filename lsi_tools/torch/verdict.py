@@ -75,7 +75,7 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
     a worker process (``lsi_tools.torch.worker``, its refit in one more beside it) while the first split is
     evaluated (its SIFT baseline is the long part), after its features were computed here.
     Returns {"split", "control", "splits", "interpretation"}."""
-    from lsi_tools.torch.evaluate import METHODS, evaluate
+    from lsi_tools.torch.evaluate import METHODS, STRUCTURE, evaluate, structure_run
     from lsi_tools.torch.features import cached_features
     from lsi_tools.torch.train import TrainConfig, load_model, parallel_default, save_model, train_regressor
     from lsi_tools.torch.worker import Child
@@ -100,10 +100,15 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
                             overwrite=overwrite)
             else:
                 save_model(cpath, train_regressor(root, cname, cfg, **feats_kw), overwrite=overwrite)
+    early = None
     try:
         stage(f"evaluate {split_name}")
         first = evaluate(root, split_name, model_path, methods=methods, on_stage=on_stage, **kw)
         if job is not None:
+            if "sift" in methods and cname is not None:  # needs no model: done while the control's trains
+                stage(f"{STRUCTURE} on {cname}")
+                early = structure_run(root, cname, cfg, on_stage=on_stage,
+                                      **{k: v for k, v in kw.items() if k != "structure"})
             job.result()
     finally:
         if job is not None:
@@ -111,7 +116,7 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
     splits = {split_name: first}
     if cname is not None and cpath is not None:
         stage(f"evaluate {cname}")
-        splits[cname] = evaluate(root, cname, cpath, methods=methods, on_stage=on_stage, **kw)
+        splits[cname] = evaluate(root, cname, cpath, methods=methods, on_stage=on_stage, structure=early, **kw)
     return {"split": split_name, "control": cname, "splits": splits,
             "interpretation": interpretation(first, splits.get(cname) if cname else None)}
 
