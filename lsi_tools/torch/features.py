@@ -22,6 +22,7 @@ import torch
 
 from lsi_tools.core.atomic import atomic_file
 from lsi_tools.core.errors import MissingExtraError
+from lsi_tools.torch.memory import reuse_freed_memory
 from lsi_tools.torch.prepare import CACHE
 from lsi_tools.torch.transforms import IMAGENET_MEAN, IMAGENET_STD, Compose, Resize, ToFloat
 
@@ -86,7 +87,7 @@ def extract_features(dataset: torch.utils.data.Dataset, backbone: torch.nn.Modul
     out = np.zeros((len(dataset), views, FEATURE_DIM), dtype=np.float32)  # type: ignore[arg-type]
     loader = torch.utils.data.DataLoader(dataset, batch_size=max(1, batch_size // views), shuffle=False,
                                          num_workers=workers, collate_fn=_collate)
-    with torch.inference_mode():
+    with torch.inference_mode(), reuse_freed_memory():
         for batch in loader:
             crops, index = [], []
             for img, target in batch:

@@ -29,6 +29,7 @@ from lsi_tools.core.errors import LsiError, OutputExistsError
 from lsi_tools.core.schema import column_array, pose_arrays
 from lsi_tools.torch.dataset import pose_stats, select_split
 from lsi_tools.torch.features import BACKBONE, cached_features, load_backbone
+from lsi_tools.torch.memory import reuse_freed_memory
 from lsi_tools.torch.model import ModelConfig, build_model, pose_loss
 
 MODEL_FORMAT = "lsi-pose-regressor/1"
@@ -194,8 +195,9 @@ def fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray |
     if cfg.threads is not None:
         torch.set_num_threads(cfg.threads)
     try:
-        return _fit(feats, q, t, val_feats, val_q, val_t, stats, cfg, on_epoch, epochs or cfg.epochs, val_ref,
-                    on_verdict)
+        with reuse_freed_memory():
+            return _fit(feats, q, t, val_feats, val_q, val_t, stats, cfg, on_epoch, epochs or cfg.epochs, val_ref,
+                        on_verdict)
     finally:
         torch.set_num_threads(before)
 
@@ -272,13 +274,14 @@ def refit_beside(recv: Callable[[], tuple[bool, bool]], feats: np.ndarray, q: np
         torch.set_num_threads(config.threads)
     run = _Run(feats, q, t, stats, config)
     kept: dict[str, np.ndarray] | None = None
-    for epoch in range(config.epochs):
-        run.epoch(epoch)
-        is_best, stop = recv()
-        if is_best:
-            kept = {k: v.detach().numpy().copy() for k, v in run.model.state_dict().items()}
-        if stop:
-            break
+    with reuse_freed_memory():
+        for epoch in range(config.epochs):
+            run.epoch(epoch)
+            is_best, stop = recv()
+            if is_best:
+                kept = {k: v.detach().numpy().copy() for k, v in run.model.state_dict().items()}
+            if stop:
+                break
     return kept
 
 
