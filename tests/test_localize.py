@@ -176,3 +176,25 @@ def test_mutual_ratio_matching():
     assert sorted(map(tuple, match(a, b).tolist())) == [(0, 1), (3, 0), (5, 2)]
     many = match_many(a, [b[:2], b, b[2:]])  # one product for several images gives each image's matches
     assert [sorted(map(tuple, m.tolist())) for m in many] == [[(0, 1), (3, 0)], [(0, 1), (3, 0), (5, 2)], [(5, 0)]]
+
+
+def test_match_many_agrees_with_match_pair_by_pair_ties_included():
+    # Unit descriptors with 16 entries of 0.25: every similarity is a multiple of 1/16, exact in float32 in
+    # any summation order, so ties are real ties whichever product computes them. Ties for a column's
+    # maximum go to the first row (argmax's rule); duplicates in b fail the ratio test.
+    rng = np.random.default_rng(3)
+    base = np.zeros((40, 128), np.float32)
+    for r in base:
+        r[rng.choice(128, 16, replace=False)] = 0.25
+    a = np.vstack([base[:30], base[[10, 11]]])        # rows 30 and 31 are exact copies of rows 10 and 11
+    bs = []
+    for k in range(6):
+        b = base[rng.permutation(40)[:25 + k]]
+        bs.append(np.vstack([b, b[:2]]))              # and each b repeats two of its rows
+    many = match_many(a, bs)
+    assert sum(len(m) for m in many) > 60             # plenty of matches, so the comparison means something
+    for b, m in zip(bs, many, strict=True):
+        assert np.array_equal(m, match(a, b))
+    # a column whose maximum rows 10 and 30 share is row 10's: the copies are never matched
+    assert any((m[:, 0] == 10).any() for m in many)
+    assert not any(np.isin(m[:, 0], [30, 31]).any() for m in many)

@@ -201,15 +201,21 @@ def match_many(a: np.ndarray, bs: Sequence[np.ndarray], max_ratio: float = 0.8) 
     best_b = np.argmax(sim, axis=2)  # (n, k)
     rows, blocks = np.arange(n)[:, None], np.arange(k)[None, :]
     top1 = sim[rows, blocks, best_b]
+    col_max = sim.max(axis=0)  # (k, width): a reduction over rows is fast; an argmax over them is not
     sim[rows, blocks, best_b] = -np.inf
     top2 = sim.max(axis=2)
     sim[rows, blocks, best_b] = top1
-    best_a = np.argmax(sim, axis=0)  # (k, width): best row of a for each keypoint of each b
     d1 = np.sqrt(np.maximum(2.0 - 2.0 * top1, 0.0))
     d2 = np.sqrt(np.maximum(2.0 - 2.0 * top2, 0.0))
-    ok = (best_a[blocks, best_b] == rows) & (d1 < max_ratio * d2)
     sizes = np.array([len(b) for b in bs])
-    ok &= (sizes[None, :] >= 2) & (best_b < sizes[None, :])
+    ok = (d1 < max_ratio * d2) & (sizes[None, :] >= 2) & (best_b < sizes[None, :])
+    # Mutual: row i must be argmax (the first row attaining the maximum) of its best column. Reaching the
+    # column's maximum is checked for all; the first-row rule only for those candidates' columns.
+    ok &= top1 >= col_max[blocks, best_b]
+    ii, jj = np.nonzero(ok)
+    if len(ii):
+        first = np.argmax(sim[:, jj, best_b[ii, jj]], axis=0)
+        ok[ii[first != ii], jj[first != ii]] = False
     return [np.stack([np.flatnonzero(ok[:, j]), best_b[ok[:, j], j]], axis=1).astype(np.int64) for j in range(k)]
 
 
