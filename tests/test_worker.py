@@ -82,7 +82,7 @@ def test_the_refit_child_stops_when_the_selection_goes_away(tmp_path):
     cfg = TrainConfig(**{**SMALL, "epochs": 1000})
     child = Child("refit", feats=np.zeros((8, 2, 1280), np.float32), q=np.tile([1.0, 0, 0, 0], (8, 1)),
                   t=np.zeros((8, 3)), stats={"t_mean": [0.0, 0.0, 0.0], "scale": 1.0}, cfg=cfg.to_dict())
-    child.send((True, False))     # one verdict, then the selection run 'dies'
+    child.send((0, True, False, 0))  # one verdict, then the selection run "dies"
     child.close()
     assert child.proc.returncode == 1
     with pytest.raises(LsiError, match="exit code 1"):

@@ -262,25 +262,53 @@ def _fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray 
     return model, out
 
 
-def refit_beside(recv: Callable[[], tuple[bool, bool]], feats: np.ndarray, q: np.ndarray, t: np.ndarray,
+def refit_beside(recv: Callable[[], tuple[int, bool, bool, int]], feats: np.ndarray, q: np.ndarray, t: np.ndarray,
                  stats: dict[str, Any], cfg: dict[str, Any]) -> dict[str, np.ndarray] | None:
-    """The refit run of ``train_regressor`` (in a worker process), in step with the selection run: after each
-    epoch it waits for ``recv()``, the selection's verdict on that epoch (is it the best so far, does the run
-    stop there), keeps its weights when it is the best and returns the kept ones on 'stop'. They are the weights a
-    refit of (best + 1) epochs run on its own ends with: the same seeds, rates and batches, and nothing after
-    the kept epoch counts."""
+    """The refit run of ``train_regressor`` (in a worker process), in step with the selection run.
+
+    ``recv()`` gives the selection's verdict on each epoch in turn: (epoch, is it the best so far, does the run
+    stop there, the best epoch so far). After each of its epochs the refit waits for that epoch's verdict and
+    keeps its weights when it is the best. Verdicts are read as they come (a thread), so once the last one is
+    in, the refit trains no epoch after the chosen one; it usually runs behind (it fits more images). The kept
+    weights are those a refit of (best + 1) epochs run on its own ends with: the same seeds, rates and batches.
+    """
+    import queue
+    import threading
+
     config = TrainConfig.from_dict(cfg)
     if config.threads is not None:
         torch.set_num_threads(config.threads)
+    inbox: queue.Queue[tuple[int, bool, bool, int] | BaseException] = queue.Queue()
+    chosen: list[int] = []  # the final best epoch, once the selection has stopped
+
+    def read() -> None:
+        try:
+            while True:
+                v = recv()
+                if v[2]:
+                    chosen.append(v[3])
+                inbox.put(v)
+                if v[2]:
+                    return
+        except BaseException as e:  # noqa: BLE001 - handed to the training loop, which raises it
+            inbox.put(e)
+
+    threading.Thread(target=read, daemon=True).start()
     run = _Run(feats, q, t, stats, config)
     kept: dict[str, np.ndarray] | None = None
     with reuse_freed_memory():
         for epoch in range(config.epochs):
+            if chosen and epoch > chosen[0]:
+                break  # the chosen epoch's weights are kept already; later epochs cannot matter
             run.epoch(epoch)
-            is_best, stop = recv()
-            if is_best:
-                kept = {k: v.detach().numpy().copy() for k, v in run.model.state_dict().items()}
-            if stop:
+            v = inbox.get()
+            if isinstance(v, BaseException):
+                raise v
+            if v[0] != epoch:
+                raise LsiError(f"refit: verdict for epoch {v[0]} while at epoch {epoch}")
+            if v[1]:
+                kept = {k: w.detach().numpy().copy() for k, w in run.model.state_dict().items()}
+            if v[2]:
                 break
     return kept
 
@@ -302,9 +330,12 @@ class _Beside:
         from lsi_tools.torch.worker import Child
 
         self.child = Child("refit", feats=feats, q=q, t=t, stats=stats, cfg=cfg.to_dict())
+        self.best = 0
 
     def verdict(self, epoch: int, is_best: bool, stop: bool) -> None:
-        self.child.send((is_best, stop))
+        if is_best:
+            self.best = epoch
+        self.child.send((epoch, is_best, stop, self.best))
 
     def result(self, cfg: TrainConfig) -> torch.nn.Module:
         value = self.child.result()
