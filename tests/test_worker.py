@@ -20,6 +20,7 @@ from lsi_tools.torch.train import TrainConfig, train_regressor  # noqa: E402
 from lsi_tools.torch.worker import Child  # noqa: E402
 
 TESTS = Path(__file__).resolve().parent
+TRAIN = "lsi_tools.torch.verdict:train_job"
 
 
 def test_a_script_without_a_main_guard_can_train_with_the_refit_beside(tmp_path):
@@ -41,21 +42,22 @@ def test_a_script_without_a_main_guard_can_train_with_the_refit_beside(tmp_path)
 
 
 def test_a_failing_job_is_one_line_naming_what_failed(tmp_path):
-    child = Child("train", root=str(tmp_path / "nowhere"), split_name="s", cfg=TrainConfig(**SMALL).to_dict(),
-                  path=str(tmp_path / "m.pt"), overwrite=False)
+    child = Child(TRAIN, "training", root=str(tmp_path / "nowhere"), split_name="s",
+                  cfg=TrainConfig(**SMALL).to_dict(), path=str(tmp_path / "m.pt"), overwrite=False)
     try:
-        with pytest.raises(LsiError, match=r"train run in a second process failed: .*nowhere") as e:
+        with pytest.raises(LsiError, match=r"the training in a second process failed: .*nowhere") as e:
             child.result()
     finally:
         child.close()
     assert "\n" not in str(e.value) and "Traceback" not in str(e.value)
     assert not (tmp_path / "m.pt").exists()
-    bad = Child("nonsense")
-    try:
-        with pytest.raises(LsiError, match="unknown job 'nonsense'"):
-            bad.result()
-    finally:
-        bad.close()
+    for target in ("nonsense", "os:system", "lsi_tools.torch.train:NOPE"):  # only functions of lsi_tools run
+        bad = Child(target)
+        try:
+            with pytest.raises(LsiError, match="unknown job"):
+                bad.result()
+        finally:
+            bad.close()
 
 
 def test_a_child_whose_caller_goes_away_stops_and_leaves_nothing(tmp_path):
@@ -66,7 +68,7 @@ def test_a_child_whose_caller_goes_away_stops_and_leaves_nothing(tmp_path):
     train_regressor(root, "s", TrainConfig(**SMALL), backbone=ColourBackbone)  # caches the features
     out = tmp_path / "models"
     out.mkdir()
-    child = Child("train", root=str(root), split_name="s", cfg=cfg.to_dict(), path=str(out / "m.pt"),
+    child = Child(TRAIN, root=str(root), split_name="s", cfg=cfg.to_dict(), path=str(out / "m.pt"),
                   overwrite=False)
     time.sleep(4)                 # imports done, training under way
     assert child.proc.poll() is None
@@ -80,7 +82,8 @@ def test_the_refit_child_stops_when_the_selection_goes_away(tmp_path):
     import numpy as np
 
     cfg = TrainConfig(**{**SMALL, "epochs": 1000})
-    child = Child("refit", feats=np.zeros((8, 2, 1280), np.float32), q=np.tile([1.0, 0, 0, 0], (8, 1)),
+    child = Child("lsi_tools.torch.fit:refit_beside", feats=np.zeros((8, 2, 1280), np.float32),
+                  q=np.tile([1.0, 0, 0, 0], (8, 1)),
                   t=np.zeros((8, 3)), stats={"t_mean": [0.0, 0.0, 0.0], "scale": 1.0}, cfg=cfg.to_dict())
     child.send((0, True, False, 0))  # one verdict, then the selection run "dies"
     child.close()

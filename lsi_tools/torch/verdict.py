@@ -96,8 +96,8 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
             if use_bg:
                 cached_features(root, cname, ["train"], cfg.views, cfg.size, cfg.crop, cfg.seed,
                                 kw.get("backbone", _default_backbone()), kw.get("workers", 0), kw.get("on_image"))
-                job = Child("train", root=str(root), split_name=cname, cfg=cfg.to_dict(), path=str(cpath),
-                            overwrite=overwrite)
+                job = Child("lsi_tools.torch.verdict:train_job", f"training of {cname}", root=str(root),
+                            split_name=cname, cfg=cfg.to_dict(), path=str(cpath), overwrite=overwrite)
             else:
                 save_model(cpath, train_regressor(root, cname, cfg, **feats_kw), overwrite=overwrite)
     early = None
@@ -125,6 +125,17 @@ def _default_backbone() -> Callable[[], Any]:
     from lsi_tools.torch.features import load_backbone
 
     return load_backbone
+
+
+def train_job(recv: Callable[[], Any], root: str, split_name: str, cfg: dict[str, Any], path: str,
+              overwrite: bool) -> None:
+    """Train and save a model (the control's, in a worker process: its features are cached already, so no
+    backbone is loaded); it stops if the caller goes away."""
+    from lsi_tools.torch.train import TrainConfig, save_model, train_regressor
+    from lsi_tools.torch.worker import stop_when_input_closes
+
+    stop_when_input_closes(recv)
+    save_model(path, train_regressor(root, split_name, TrainConfig.from_dict(cfg)), overwrite=overwrite)
 
 
 def ratio(metrics: dict[str, Any]) -> float | None:

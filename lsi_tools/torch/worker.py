@@ -4,15 +4,18 @@ Why not ``multiprocessing``: its spawn method runs the caller's main module agai
 for a user's script without an ``if __name__ == "__main__"`` guard, and fork is unsafe once torch has started
 its threads. A child started here imports only lsi_tools.
 
-Protocol: pickles over the child's stdin and stdout. The first object in is the job, ``(kind, kwargs)``;
-a job may read more objects (the refit reads the selection's verdict after every epoch). The last object out
-is ``("ok", value)`` or ``("error", message)``. When its stdin closes early (the caller finished, failed or was
-killed), the child stops and removes whatever it was writing.
+Protocol: pickles over the child's stdin and stdout. The first object in is the job, ``("module:function",
+kwargs)`` naming a function of lsi_tools that is called as ``function(recv, **kwargs)``; ``recv()`` reads the
+next object the caller sends (the refit reads the selection's verdict after every epoch). The last object out
+is ``("ok", value)`` or ``("error", message)``. A job that reads nothing more calls ``stop_when_input_closes``:
+when its stdin closes early (the caller failed or was killed), the child stops and removes whatever it was
+writing.
 """
 
 from __future__ import annotations
 
 import contextlib
+import importlib
 import os
 import pickle
 import queue
@@ -21,8 +24,9 @@ import subprocess
 import sys
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import lsi_tools
 from lsi_tools.core.errors import LsiError
@@ -32,18 +36,18 @@ class Child:
     """A worker process running one job. ``send`` never blocks the caller (a writer thread feeds the pipe,
     so the first, large message does not wait for the child's imports); ``result`` waits for the answer."""
 
-    def __init__(self, kind: str, **kwargs: Any) -> None:
+    def __init__(self, target: str, label: str | None = None, **kwargs: Any) -> None:
         env = dict(os.environ)
         here = str(Path(lsi_tools.__file__).resolve().parent.parent)  # the child imports this very lsi_tools
         env["PYTHONPATH"] = os.pathsep.join(p for p in (here, env.get("PYTHONPATH")) if p)
         self._err = tempfile.TemporaryFile()
-        self.kind = kind
+        self.label = label or target
         self.proc = subprocess.Popen([sys.executable, "-m", "lsi_tools.torch.worker"], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=self._err, env=env)
         self._out: queue.Queue[Any] = queue.Queue()
         self._writer = threading.Thread(target=self._write, daemon=True)
         self._writer.start()
-        self.send((kind, kwargs))
+        self.send((target, kwargs))
 
     def _write(self) -> None:
         pipe = self.proc.stdin
@@ -70,7 +74,7 @@ class Child:
             code = self.proc.wait()
             kind, value = "error", f"it ended with exit code {code}{self._last_error_line()}"
         if kind != "ok":
-            raise LsiError(f"the {self.kind} run in a second process failed: {value}")
+            raise LsiError(f"the {self.label} in a second process failed: {value}")
         return value
 
     def _last_error_line(self) -> str:
@@ -103,20 +107,28 @@ def _stop(_signum: int, _frame: object) -> None:
     raise _Stop
 
 
-def _watch(stream: IO[bytes]) -> None:
-    """For jobs that read nothing more: the caller closing the pipe early means stop (SIGTERM to ourselves,
-    so the main thread unwinds through its cleanup)."""
-    with contextlib.suppress(OSError, ValueError):
-        while stream.read(65536):
-            pass
-    os.kill(os.getpid(), signal.SIGTERM)
+def stop_when_input_closes(recv: Callable[[], Any]) -> None:
+    """For a job that reads nothing more: a thread waits on the caller's pipe, and its closing (the caller
+    failed, was interrupted or killed) sends SIGTERM to this process, so the main thread unwinds through its
+    cleanup. The caller closes the pipe only after it has read the answer."""
+
+    def watch() -> None:
+        with contextlib.suppress(BaseException):
+            while True:
+                recv()
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
-def _train(stdin: IO[bytes], root: str, split_name: str, cfg: dict[str, Any], path: str, overwrite: bool) -> None:
-    from lsi_tools.torch.train import TrainConfig, save_model, train_regressor
-
-    threading.Thread(target=_watch, args=(stdin,), daemon=True).start()
-    save_model(path, train_regressor(root, split_name, TrainConfig.from_dict(cfg)), overwrite=overwrite)
+def _job(target: str) -> Callable[..., Any]:
+    module, _, name = target.partition(":")
+    if not module.startswith("lsi_tools.") or not name.isidentifier():
+        raise LsiError(f"unknown job {target!r}")
+    func = getattr(importlib.import_module(module), name, None)
+    if not callable(func):
+        raise LsiError(f"unknown job {target!r}")
+    return func  # type: ignore[no-any-return]
 
 
 def main() -> int:
@@ -128,16 +140,8 @@ def main() -> int:
         signal.signal(s, _stop)
     answer: tuple[str, Any]
     try:
-        kind, kwargs = pickle.load(stdin)
-        if kind == "refit":
-            from lsi_tools.torch.train import refit_beside
-
-            answer = ("ok", refit_beside(lambda: pickle.load(stdin), **kwargs))
-        elif kind == "train":
-            _train(stdin, **kwargs)
-            answer = ("ok", None)
-        else:
-            answer = ("error", f"unknown job {kind!r}")
+        target, kwargs = pickle.load(stdin)
+        answer = ("ok", _job(target)(lambda: pickle.load(stdin), **kwargs))
     except (_Stop, EOFError, BrokenPipeError, KeyboardInterrupt):
         remove_live()
         return 1  # the caller is gone or stopped us: nobody reads an answer
