@@ -78,15 +78,22 @@ def test_a_child_whose_caller_goes_away_stops_and_leaves_nothing(tmp_path):
     assert list(out.iterdir()) == []
 
 
-def test_the_refit_child_stops_when_the_selection_goes_away(tmp_path):
+def test_the_refit_child_stops_when_the_selection_goes_away():
+    # The refit usually runs behind, with verdicts queued: when its caller goes away it must stop at once,
+    # not train through the queue first (500 queued epochs of the real head would take about a minute).
     import numpy as np
 
-    cfg = TrainConfig(**{**SMALL, "epochs": 1000})
-    child = Child("lsi_tools.torch.fit:refit_beside", feats=np.zeros((8, 2, 1280), np.float32),
-                  q=np.tile([1.0, 0, 0, 0], (8, 1)),
-                  t=np.zeros((8, 3)), stats={"t_mean": [0.0, 0.0, 0.0], "scale": 1.0}, cfg=cfg.to_dict())
-    child.send((0, True, False, 0))  # one verdict, then the selection run "dies"
-    child.close()
-    assert child.proc.returncode == 1
+    cfg = TrainConfig(epochs=1000)
+    n = 64
+    child = Child("lsi_tools.torch.fit:refit_beside", feats=np.zeros((n, 2, 1280), np.float32),
+                  q=np.tile([1.0, 0, 0, 0], (n, 1)), t=np.zeros((n, 3)),
+                  stats={"t_mean": [0.0, 0.0, 0.0], "scale": 1.0}, cfg=cfg.to_dict())
+    for epoch in range(500):
+        child.send((epoch, epoch == 0, False, 0))
+    time.sleep(5)                  # imports done, training under way
+    t = time.perf_counter()
+    child.close()                  # the selection run "dies": the child's input closes
+    assert child.proc.returncode == 1, "it had to be killed: it kept training through the queued verdicts"
+    assert time.perf_counter() - t < 10
     with pytest.raises(LsiError, match="exit code 1"):
         child.result()

@@ -231,6 +231,8 @@ def refit_beside(recv: Callable[[], tuple[int, bool, bool, int]], feats: np.ndar
     inbox: queue.Queue[tuple[int, bool, bool, int] | BaseException] = queue.Queue()
     chosen: list[int] = []  # the final best epoch, once the selection has stopped
 
+    gone: list[BaseException] = []  # the caller closed the pipe early: stop now, not after the queued verdicts
+
     def read() -> None:
         try:
             while True:
@@ -241,6 +243,7 @@ def refit_beside(recv: Callable[[], tuple[int, bool, bool, int]], feats: np.ndar
                 if v[2]:
                     return
         except BaseException as e:  # noqa: BLE001 - handed to the training loop, which raises it
+            gone.append(e)
             inbox.put(e)
 
     threading.Thread(target=read, daemon=True).start()
@@ -248,6 +251,8 @@ def refit_beside(recv: Callable[[], tuple[int, bool, bool, int]], feats: np.ndar
     kept: dict[str, np.ndarray] | None = None
     with reuse_freed_memory():
         for epoch in range(config.epochs):
+            if gone:
+                raise gone[0]
             if chosen and epoch > chosen[0]:
                 break  # the chosen epoch's weights are kept already; later epochs cannot matter
             run.epoch(epoch)
