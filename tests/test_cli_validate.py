@@ -167,3 +167,30 @@ def test_quiet_prints_only_errors(tmp_path, capsys):
     assert main(["validate", str(broken_dataset(tmp_path, with_poses(q=q))), "--quiet"]) == 1
     cap = capsys.readouterr()
     assert "non-unit quaternion" in cap.err and cap.out == ""
+
+
+def test_split_made_for_other_frames_is_an_error_as_in_every_other_command(tmp_path, capsys):
+    from lsi_tools.core.checked import open_dataset, open_split
+    from lsi_tools.core.errors import LsiError
+
+    f = grid_frames(6, 1)
+    root = io.write_dataset(tmp_path / "ds", f, minimal_manifest()).root
+    ids = f.column("image_id").to_pylist()
+    io.write_split(root, "alt", ids, ["train", "test"] * 3, {"params": {"mode": "hand"}}, frames=f)
+    assert main(["validate", str(root), "--split", "alt"]) == 0
+    capsys.readouterr()
+    # The dataset's frames change under the split (one pose moved 1 m, as a new conversion might).
+    t = np.stack(f.column("world_from_cam_t").to_numpy(zero_copy_only=False))
+    t[0, 0] += 1.0
+    moved = f.set_column(f.schema.get_field_index("world_from_cam_t"), "world_from_cam_t",
+                         pa.array(list(t), type=f.schema.field("world_from_cam_t").type))
+    pq.write_table(moved, root / io.FRAMES)
+    try:
+        open_split(open_dataset(root), "alt")
+        raise AssertionError("open_split accepted a split made for other frames")
+    except LsiError as e:
+        assert "made for another frames.parquet" in str(e)
+    assert main(["validate", str(root), "--split", "alt"]) == 1
+    cap = capsys.readouterr()
+    assert "splits/alt.parquet was made for another frames.parquet" in cap.out + cap.err
+    assert "Traceback" not in cap.err
