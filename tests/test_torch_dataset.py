@@ -227,3 +227,15 @@ def test_ids_and_paths_index_like_numpy_arrays(tmp_path):
     assert np.asarray(ids).dtype == object and list(ids) == ids.tolist()
     assert [str(p) for p in ds.image_paths] == [f"images/0000{i}.png" for i in (0, 1, 2, 3, 5)]
     assert ds.K.shape == (5, 3, 3) and ds.K[0].tolist() == ds.target(0)["K"].tolist()
+
+
+def test_missing_or_dangling_image_is_one_error_and_opencv_prints_nothing(tmp_path, capfd):
+    (tmp_path / "dangling.jpg").symlink_to(tmp_path / "gone.jpg")
+    for name in ("dangling.jpg", "absent.jpg"):
+        with pytest.raises(SourceLayoutError, match="found no such file"):
+            read_rgb(tmp_path / name, 256, (320, 240))
+    (tmp_path / "junk.jpg").write_bytes(b"not a jpeg at all")
+    with pytest.raises(SourceLayoutError, match="undecodable data"):
+        read_rgb(tmp_path / "junk.jpg", None)
+    out, err = capfd.readouterr()
+    assert "dangling.jpg" not in err and "absent.jpg" not in err  # OpenCV printed no warning of its own

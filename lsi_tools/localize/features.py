@@ -87,7 +87,7 @@ class _OpenCV:
         self.sift = cv2.SIFT_create(nfeatures=max_features, contrastThreshold=3.0 * peak_threshold)  # type: ignore[attr-defined]
 
     def __call__(self, path: Path) -> tuple[np.ndarray, np.ndarray] | None:
-        img = self.cv2.imread(str(path), self.cv2.IMREAD_GRAYSCALE)
+        img = self.cv2.imread(str(path), self.cv2.IMREAD_GRAYSCALE) if path.is_file() else None  # no cv2 warning
         if img is None:
             return None
         kp, de = self.sift.detectAndCompute(img, None)

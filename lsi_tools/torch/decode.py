@@ -44,14 +44,15 @@ def read_rgb(path: str | Path, short_side: int | None = None, size: tuple[int, i
     >= ``short_side``. ``size`` = (width, height) of the stored image if known (else read from the header).
     """
     path = Path(path)
+    if not path.is_file():  # (OpenCV would print a warning of its own before returning nothing)
+        raise SourceLayoutError(path, None, "an image OpenCV can decode (JPEG or PNG)", "no such file")
     factor = 1
     if short_side is not None:
         w, h = size if size is not None else image_size(path)
         factor = reduction_factor(w, h, short_side)
     bgr = cv2.imread(str(path), _FLAGS[factor])
     if bgr is None:
-        raise SourceLayoutError(path, None, "an image OpenCV can decode (JPEG or PNG)",
-                                "no such file" if not path.exists() else "undecodable data")
+        raise SourceLayoutError(path, None, "an image OpenCV can decode (JPEG or PNG)", "undecodable data")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
