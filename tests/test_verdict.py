@@ -276,7 +276,8 @@ def test_train_and_evaluate_refuse_bad_targets_before_any_work(tmp_path, capsys)
         assert not model.with_suffix(".eval.json").exists()                            # nothing half-written
 
 
-def test_refit_beside_the_selection_equals_the_refit_after_it(tmp_path):
+@pytest.mark.parametrize("threads", [1, None])
+def test_refit_beside_the_selection_equals_the_refit_after_it(tmp_path, threads):
     # The refit in a second process, in step with the selection run, must end with the very weights of the refit
     # run on its own afterwards (same seeds, rates and batches; nothing after the chosen epoch counts). Dropout is
     # on, so the global generator's draws must line up too; patience stops the selection before the last epoch.
@@ -284,7 +285,8 @@ def test_refit_beside_the_selection_equals_the_refit_after_it(tmp_path):
 
     root = image_dataset(tmp_path, labels_every_fifth(50), h=40, w=40, spacing=0.2)
     model = ModelConfig(**{**SMALL["model"].to_dict(), "dropout": 0.3})
-    cfg = TrainConfig(**{**SMALL, "epochs": 40, "patience": 3, "model": model})
+    # threads=None: the selection keeps torch's thread count, and the child must use the same one.
+    cfg = TrainConfig(**{**SMALL, "epochs": 40, "patience": 3, "model": model, "threads": threads})
     after = train_regressor(root, "s", cfg, backbone=ColourBackbone, parallel=False)
     beside = train_regressor(root, "s", cfg, backbone=ColourBackbone, parallel=True)
     assert beside.meta["refit_beside"] and not after.meta["refit_beside"]

@@ -97,3 +97,36 @@ def test_the_refit_child_stops_when_the_selection_goes_away():
     assert time.perf_counter() - t < 10
     with pytest.raises(LsiError, match="exit code 1"):
         child.result()
+
+
+def test_the_child_imports_this_lsi_tools_not_one_in_the_current_folder(tmp_path, monkeypatch):
+    fake = tmp_path / "lsi_tools"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("raise ImportError('the wrong lsi_tools')\n")
+    monkeypatch.chdir(tmp_path)
+    child = Child(TRAIN, "training", root=str(tmp_path / "nowhere"), split_name="s",
+                  cfg=TrainConfig(**SMALL).to_dict(), path=str(tmp_path / "m.pt"), overwrite=False)
+    try:
+        with pytest.raises(LsiError, match="nowhere") as e:   # the real one ran and refused the folder
+            child.result()
+    finally:
+        child.close()
+    assert "wrong lsi_tools" not in str(e.value)
+
+
+def test_a_dead_refit_child_is_reported_at_the_next_epoch():
+    import numpy as np
+
+    from lsi_tools.torch.fit import RefitBeside
+
+    n = 16
+    beside = RefitBeside(np.zeros((n, 2, 1280), np.float32), np.tile([1.0, 0, 0, 0], (n, 1)), np.zeros((n, 3)),
+                         {"t_mean": [0.0, 0.0, 0.0], "scale": 1.0}, TrainConfig(epochs=1000))
+    try:
+        beside.verdict(0, True, False)
+        beside.child.proc.kill()      # killed from outside (or by the kernel for memory)
+        beside.child.proc.wait()
+        with pytest.raises(LsiError, match="refit in a second process failed: it ended with exit code -9"):
+            beside.verdict(1, False, False)
+    finally:
+        beside.close()

@@ -91,9 +91,10 @@ def synthesize(dest: str | Path, locations: int = 80, image_size: tuple[int, int
 
 def _render_all(root: Path, scan: str, renderer: Renderer, q: np.ndarray, t: np.ndarray, params: np.ndarray,
                 width: int, height: int, n_cams: int, on_location: Callable[[int], None] | None) -> None:
-    """Render and JPEG-encode location by location on a few threads (numpy's array passes, open3d's ray
-    casts and Pillow's encoder all release the GIL). Each location's images depend only on its poses, so the
-    files are the same bytes whatever the thread count; progress is reported in location order."""
+    """Render and JPEG-encode location by location on a few threads: numpy's shading passes and Pillow's
+    encoder release the GIL (open3d's ray cast holds it, so casts take turns). Each location's images depend
+    only on its poses, so the files are the same bytes whatever the thread count; progress is reported in
+    location order."""
     from PIL import Image
 
     img_dir = root / "images" / scan

@@ -284,13 +284,18 @@ class RefitBeside:
                  cfg: TrainConfig) -> None:
         from lsi_tools.torch.worker import Child
 
+        # The child's thread count is the selection's (fit() leaves torch's own when cfg.threads is None): the
+        # weights depend on it in the last bits.
+        threads = cfg.threads if cfg.threads is not None else torch.get_num_threads()
         self.child = Child("lsi_tools.torch.fit:refit_beside", "refit", feats=feats, q=q, t=t, stats=stats,
-                           cfg=cfg.to_dict())
+                           cfg={**cfg.to_dict(), "threads": threads})
         self.best = 0
 
     def verdict(self, epoch: int, is_best: bool, stop: bool) -> None:
         if is_best:
             self.best = epoch
+        if not self.child.alive():
+            self.child.result()  # it died (killed, out of memory): say so now, not after the selection's epochs
         self.child.send((epoch, is_best, stop, self.best))
 
     def result(self, cfg: TrainConfig) -> torch.nn.Module:

@@ -42,7 +42,8 @@ class Child:
         env["PYTHONPATH"] = os.pathsep.join(p for p in (here, env.get("PYTHONPATH")) if p)
         self._err = tempfile.TemporaryFile()
         self.label = label or target
-        self.proc = subprocess.Popen([sys.executable, "-m", "lsi_tools.torch.worker"], stdin=subprocess.PIPE,
+        # -P: not the current folder first on sys.path (a folder named lsi_tools there would be imported instead)
+        self.proc = subprocess.Popen([sys.executable, "-P", "-m", "lsi_tools.torch.worker"], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=self._err, env=env)
         self._out: queue.Queue[Any] = queue.Queue()
         self._writer = threading.Thread(target=self._write, daemon=True)
@@ -85,18 +86,22 @@ class Child:
                 return f" ({lines[-1][:200]})"
         return ""
 
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
     def close(self) -> None:
-        """End the child (its stdin closes, so a job still running stops) and wait for it."""
+        """End the child (its stdin closes, so a job still running stops; its answer pipe closes, so one
+        blocked writing an answer nobody reads stops too) and wait for it."""
         self._out.put(None)
         self._writer.join(5)
+        if self.proc.stdout is not None:  # (the stderr file stays readable for result(); it goes with self)
+            with contextlib.suppress(OSError):
+                self.proc.stdout.close()
         try:
             self.proc.wait(10)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-        if self.proc.stdout is not None:  # (the stderr file stays readable for result(); it goes with self)
-            with contextlib.suppress(OSError):
-                self.proc.stdout.close()
 
 
 class _Stop(BaseException):  # not an Exception: no broad `except Exception` may swallow it
