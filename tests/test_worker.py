@@ -89,7 +89,7 @@ def test_the_refit_child_stops_when_the_selection_goes_away():
                   q=np.tile([1.0, 0, 0, 0], (n, 1)), t=np.zeros((n, 3)),
                   stats={"t_mean": [0.0, 0.0, 0.0], "scale": 1.0}, cfg=cfg.to_dict())
     for epoch in range(500):
-        child.send((epoch, epoch == 0, False, 0))
+        child.send((epoch, epoch == 0, False))
     time.sleep(5)                  # imports done, training under way
     t = time.perf_counter()
     child.close()                  # the selection run "dies": the child's input closes

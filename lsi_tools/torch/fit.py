@@ -212,12 +212,12 @@ def _fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray 
     return model, out
 
 
-def refit_beside(recv: Callable[[], tuple[int, bool, bool, int]], feats: np.ndarray, q: np.ndarray, t: np.ndarray,
+def refit_beside(recv: Callable[[], tuple[int, bool, bool]], feats: np.ndarray, q: np.ndarray, t: np.ndarray,
                  stats: dict[str, Any], cfg: dict[str, Any]) -> dict[str, np.ndarray] | None:
     """The refit run of ``train_regressor`` (in a worker process), in step with the selection run.
 
     ``recv()`` gives the selection's verdict on each epoch in turn: (epoch, is it the best so far, does the run
-    stop there, the best epoch so far). After each of its epochs the refit waits for that epoch's verdict and
+    stop there). After each of its epochs the refit waits for that epoch's verdict and
     keeps its weights when it is the best. Verdicts are read as they come (a thread), so once the last one is
     in, the refit trains no epoch after the chosen one; it usually runs behind (it fits more images). The kept
     weights are those a refit of (best + 1) epochs run on its own ends with: the same seeds, rates and batches.
@@ -228,17 +228,19 @@ def refit_beside(recv: Callable[[], tuple[int, bool, bool, int]], feats: np.ndar
     config = TrainConfig.from_dict(cfg)
     if config.threads is not None:
         torch.set_num_threads(config.threads)
-    inbox: queue.Queue[tuple[int, bool, bool, int] | BaseException] = queue.Queue()
+    inbox: queue.Queue[tuple[int, bool, bool] | BaseException] = queue.Queue()
     chosen: list[int] = []  # the final best epoch, once the selection has stopped
 
     gone: list[BaseException] = []  # the caller closed the pipe early: stop now, not after the queued verdicts
 
     def read() -> None:
+        best = 0
         try:
             while True:
                 v = recv()
+                best = v[0] if v[1] else best
                 if v[2]:
-                    chosen.append(v[3])
+                    chosen.append(best)
                 inbox.put(v)
                 if v[2]:
                     return
@@ -289,14 +291,11 @@ class RefitBeside:
         threads = cfg.threads if cfg.threads is not None else torch.get_num_threads()
         self.child = Child("lsi_tools.torch.fit:refit_beside", "refit", feats=feats, q=q, t=t, stats=stats,
                            cfg={**cfg.to_dict(), "threads": threads})
-        self.best = 0
 
     def verdict(self, epoch: int, is_best: bool, stop: bool) -> None:
-        if is_best:
-            self.best = epoch
         if not self.child.alive():
             self.child.result()  # it died (killed, out of memory): say so now, not after the selection's epochs
-        self.child.send((epoch, is_best, stop, self.best))
+        self.child.send((epoch, is_best, stop))
 
     def result(self, cfg: TrainConfig) -> torch.nn.Module:
         value = self.child.result()
