@@ -76,7 +76,7 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
     evaluated (its SIFT baseline is the long part), after its features were computed here.
     Returns {"split", "control", "splits", "interpretation"}."""
     from lsi_tools.torch.evaluate import METHODS, STRUCTURE, evaluate, structure_run
-    from lsi_tools.torch.features import cached_features
+    from lsi_tools.torch.features import cached_features, load_backbone
     from lsi_tools.torch.train import TrainConfig, load_model, parallel_default, save_model, train_regressor
     from lsi_tools.torch.worker import Child
 
@@ -85,17 +85,15 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
     cname, cpath, job = None, None, None
     if use_control:
         cname = ensure_control(root, split_name, control)
-        meta = load_model(model_path).meta
-        head = TrainConfig.from_dict(meta["config"]).model.head
-        cpath = Path(control_model) if control_model else Path(model_path).with_name(f"{cname}-{head}.pt")
+        cfg = TrainConfig.from_dict(load_model(model_path).meta["config"])
+        cpath = Path(control_model) if control_model else Path(model_path).with_name(f"{cname}-{cfg.model.head}.pt")
         if overwrite or not cpath.exists():
-            cfg = TrainConfig.from_dict(meta["config"])
             feats_kw = {k: v for k, v in kw.items() if k in ("backbone", "on_image")}
             stage(f"train {cname}")
             use_bg = background if background is not None else parallel_default()
             if use_bg:
                 cached_features(root, cname, ["train"], cfg.views, cfg.size, cfg.crop, cfg.seed,
-                                kw.get("backbone", _default_backbone()), kw.get("workers", 0), kw.get("on_image"))
+                                kw.get("backbone", load_backbone), kw.get("workers", 0), kw.get("on_image"))
                 job = Child("lsi_tools.torch.verdict:train_job", f"training of {cname}", root=str(root),
                             split_name=cname, cfg=cfg.to_dict(), path=str(cpath), overwrite=overwrite)
             else:
@@ -107,8 +105,7 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
         if job is not None:
             if "sift" in methods and cname is not None:  # needs no model: done while the control's trains
                 stage(f"{STRUCTURE} on {cname}")
-                early = structure_run(root, cname, cfg, on_stage=on_stage,
-                                      **{k: v for k, v in kw.items() if k != "structure"})
+                early = structure_run(root, cname, cfg, on_stage=on_stage, **kw)
             job.result()
     finally:
         if job is not None:
@@ -119,12 +116,6 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
         splits[cname] = evaluate(root, cname, cpath, methods=methods, on_stage=on_stage, structure=early, **kw)
     return {"split": split_name, "control": cname, "splits": splits,
             "interpretation": interpretation(first, splits.get(cname) if cname else None)}
-
-
-def _default_backbone() -> Callable[[], Any]:
-    from lsi_tools.torch.features import load_backbone
-
-    return load_backbone
 
 
 def train_job(recv: Callable[[], Any], root: str, split_name: str, cfg: dict[str, Any], path: str,
