@@ -122,17 +122,19 @@ def _nearest_to_estimate(t_tr: np.ndarray, t_est: np.ndarray) -> np.ndarray:
 def structure_run(root: str | Path, split_name: str, cfg: TrainConfig,
                   backbone: Callable[[], torch.nn.Module] = load_backbone, workers: int = 0,
                   on_image: Callable[[int], None] | None = None, work_dir: str | Path | None = None,
-                  intrinsics: dict[str, Any] | None = None,
-                  on_stage: Callable[[str], None] | None = None) -> dict[str, Any]:
+                  intrinsics: dict[str, Any] | None = None, on_stage: Callable[[str], None] | None = None,
+                  features: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
     """The structure (sift) baseline of a split, retrieving with the backbone features of ``cfg`` (view 0,
-    cached): ``localize.structure.structure_baseline``'s result. It uses no regressor, so it can run before
-    the split's model exists."""
+    cached; or ``features``, the (train, test) ones a caller read already): ``localize.structure.
+    structure_baseline``'s result. It uses no regressor, so it can run before the split's model exists."""
     from lsi_tools.localize.structure import structure_baseline
 
     root = Path(root)
-    common = (cfg.size, cfg.crop, cfg.seed, backbone, workers, on_image)
-    _, f_tr = cached_features(root, split_name, ["train"], cfg.views, *common)
-    _, f_te = cached_features(root, split_name, ["test"], 1, *common)
+    if features is None:
+        common = (cfg.size, cfg.crop, cfg.seed, backbone, workers, on_image)
+        features = (cached_features(root, split_name, ["train"], cfg.views, *common)[1],
+                    cached_features(root, split_name, ["test"], 1, *common)[1])
+    f_tr, f_te = features
     work = Path(work_dir) if work_dir else root / "cache" / "structure"
     return structure_baseline(root, split_name, work, query_global=f_te[:, 0], train_global=f_tr[:, 0],
                               intrinsics=intrinsics, seed=cfg.seed, on_progress=on_stage)
@@ -186,7 +188,7 @@ def evaluate(root: str | Path, split_name: str, model_path: str | Path,
             on_stage(STRUCTURE)
         work = Path(work_dir) if work_dir else root / "cache" / "structure"
         sb = structure if structure is not None else structure_run(
-            root, split_name, cfg, backbone, workers, on_image, work, intrinsics, on_stage)
+            root, split_name, cfg, work_dir=work, intrinsics=intrinsics, on_stage=on_stage, features=(f_tr, f_te))
         if not (np.array_equal(sb["rows_test"], rows_te) and np.array_equal(sb["rows_train"], rows_tr)):
             raise LsiError(f"split {split_name!r}: the structure baseline read other rows than the evaluation")
         sok = np.asarray(sb["ok"], bool)
