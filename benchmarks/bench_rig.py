@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _rigs import ring_rig_yaml
 
 ROOT = Path(__file__).resolve().parent
 WORK = ROOT / "_work" / "rig"
@@ -55,12 +56,7 @@ def make_data() -> dict[str, object]:
         lines = [f"{s // 1_000_000}.{s % 1_000_000:06d} cam{k} cam{k}/{i:07d}.jpg"
                  for i, s in enumerate(shot_us.tolist()) for k in range(N_CAMS)]
         (WORK / "images.txt").write_text("\n".join(lines) + "\n")
-        cams = "".join(
-            f"  - id: cam{k}\n    model: PINHOLE\n    width: 640\n    height: 480\n"
-            f"    params: [500.0, 500.0, 320.0, 240.0]\n    rig_from_cam:\n"
-            f"      q_wxyz: [{float(np.cos(k * 0.6283))!r}, 0.0, {float(np.sin(k * 0.6283))!r}, 0.0]\n"
-            f"      t: [0.1, {0.02 * k!r}, 1.8]\n" for k in range(N_CAMS))
-        (WORK / "rig.yaml").write_text(f"lsi_rig: 1\nrig_id: bench\ncameras:\n{cams}")
+        (WORK / "rig.yaml").write_text(ring_rig_yaml("bench", N_CAMS))
     return {"t_us": t_us, "q": q, "c": c, "shot_us": shot_us}
 
 

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _rigs import ring_rig_yaml
 
 HERE = Path(__file__).resolve().parent
 SELF = str(Path(__file__).resolve())
@@ -69,12 +70,7 @@ def make_capture(work: Path, n_images: int) -> None:
         for a in range(0, shots, 200_000):
             f.writelines(f"{s // 1_000_000}.{s % 1_000_000:06d} cam{k} part{i * 4 // shots}/cam{k}/{i:08d}.jpg\n"
                          for i, s in enumerate(shot_us[a:a + 200_000], a) for k in range(N_CAMS))
-    cams = "".join(
-        f"  - id: cam{k}\n    model: PINHOLE\n    width: 640\n    height: 480\n"
-        f"    params: [500.0, 500.0, 320.0, 240.0]\n    rig_from_cam:\n"
-        f"      q_wxyz: [{float(np.cos(k * 0.6283))!r}, 0.0, {float(np.sin(k * 0.6283))!r}, 0.0]\n"
-        f"      t: [0.1, {0.02 * k!r}, 1.8]\n" for k in range(N_CAMS))
-    (work / "rig.yaml").write_text(f"lsi_rig: 1\nrig_id: scale\ncameras:\n{cams}")
+    (work / "rig.yaml").write_text(ring_rig_yaml("scale", N_CAMS))
     os.replace(work / "trajectory.tmp", work / "trajectory.txt")
     os.replace(work / "images.tmp", work / "images.txt")
 
