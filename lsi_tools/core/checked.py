@@ -72,12 +72,18 @@ def open_split_rows(ds: Dataset, name: str) -> tuple[pa.Table, dict[str, Any], n
     if not isinstance(info, dict) or info.get("name") != name:
         raise LsiError(f"{where}: not a split lsi wrote (no lsi_split metadata naming it {name!r}); make it with "
                        f"'lsi split {ds.root} --name {name} ...'")
-    made_for = (info.get("dataset") or {}).get("frames_sha256")
-    if made_for is not None and made_for != file_sha256(Path(ds.root, FRAMES)):
+    if made_for_other_frames(ds.root, info):
         raise LsiError(f"{where}: made for another frames.parquet than the one in {ds.root} (converted again "
                        f"since?); make the split again with 'lsi split {ds.root} --name {name} ...'")
     log.info("read %s: %d images (checked)", where, table.num_rows)
     return table, info, rows
+
+
+def made_for_other_frames(root: str | Path, info: dict[str, Any]) -> bool:
+    """Whether split metadata ``info`` records a frames.parquet checksum that is not that of ``root``'s."""
+    dataset = info.get("dataset")
+    made_for = dataset.get("frames_sha256") if isinstance(dataset, dict) else None
+    return made_for is not None and made_for != file_sha256(Path(root, FRAMES))
 
 
 def frame_rows(frames: pa.Table, split_table: pa.Table) -> np.ndarray:

@@ -14,9 +14,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from lsi_tools.core.checked import made_for_other_frames
 from lsi_tools.core.checks import MAX_LISTED, Finding, check_split_info, check_split_table
 from lsi_tools.core.geometry import optical_axis
-from lsi_tools.core.io import FRAMES, file_sha256, read_split
+from lsi_tools.core.io import read_split
 from lsi_tools.core.schema import SPLIT_NAMES, pose_arrays
 from lsi_tools.split import leakage, locations, nearest_same_floor
 from lsi_tools.validate.findings import Report
@@ -185,8 +186,7 @@ def split_and_leakage(report: Report, frames: pa.Table, root: Path, name: str) -
     if not isinstance(info, dict):
         info = {}
     found, section, plots, labels = check_split(frames, table, info, name)
-    made_for = (info.get("dataset") or {}).get("frames_sha256") if isinstance(info.get("dataset"), dict) else None
-    if made_for is not None and made_for != file_sha256(root / FRAMES):  # as every other command refuses it
+    if made_for_other_frames(root, info):  # as every other command refuses it (core.checked.open_split)
         found.append(Finding("error", "split-stale", f"splits/{name}.parquet was made for another frames.parquet "
                              f"than the one in {root} (converted again since?); make the split again with "
                              f"'lsi split {root} --name {name} ...'"))
