@@ -12,10 +12,10 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from lsi_tools.core.atomic import refuse_overlap
-from lsi_tools.core.errors import MissingExtraError, UsageError
+from lsi_tools.core.atomic import MARKER, owner, refuse_overlap, transient_name
+from lsi_tools.core.errors import LsiError, MissingExtraError, UsageError
 
-DATASET_FILES = ("dataset.json", "frames.parquet", "splits", "images")
+DATASET_FILES = ("dataset.json", "frames.parquet", "splits", "images", "cache")
 DESTINATIONS = {"convert": ("out",), "export": ("dest",), "synth": ("dest",), "demo": ("dir",),
                 "validate": ("json", "html"), "train": ("model",), "evaluate": ("json", "report", "html")}
 # command -> modules it needs and the extra that brings them (checked before any work)
@@ -96,9 +96,37 @@ def _convert_inputs(args: argparse.Namespace) -> list[Path]:
     return out
 
 
+def _own_folders(args: argparse.Namespace) -> list[Path]:
+    """The lsi folders a command may write into: the dataset it works on (its reports, models, splits)."""
+    if args.command in ("validate", "train", "evaluate", "split", "prepare"):
+        return [Path(os.path.realpath(args.out))]
+    return []
+
+
+def refuse_foreign_places(args: argparse.Namespace) -> None:
+    """No destination names lsi's inventory (or a lock or temporary of lsi's), and none lies inside a folder lsi
+    wrote other than the dataset the command works on: a file planted there would be taken for lsi's by a later
+    --overwrite, or a folder lsi owns would be changed behind its inventory."""
+    own = _own_folders(args)
+    for name in DESTINATIONS.get(args.command, ()):
+        dest = getattr(args, name, None)
+        if dest is None or str(dest) in ("", "."):
+            continue
+        flag = name.upper() if name in ("out", "dest", "dir") else "--" + name
+        real = Path(os.path.realpath(dest))
+        for n in {Path(dest).name, real.name}:
+            if n == MARKER or transient_name(n):
+                raise UsageError(f"{flag} {dest}: that name is lsi's own bookkeeping ({n}); choose another name")
+        root = owner(real)
+        if root is not None and root not in own:
+            raise LsiError(f"{dest}: {flag} lies inside {root}, a folder lsi wrote (it holds {MARKER}); write "
+                           "outside it (nothing was written)")
+
+
 def check_destinations(args: argparse.Namespace) -> None:
     """Refuse, before any work, a destination that would overwrite, contain or sit inside what is read."""
     cmd = args.command
+    refuse_foreign_places(args)
     if cmd == "convert":
         refuse_overlap(args.out, _convert_inputs(args), what="OUT")
     elif cmd == "export":
