@@ -97,8 +97,8 @@ def _convert_inputs(args: argparse.Namespace) -> list[Path]:
 
 
 def _own_folders(args: argparse.Namespace) -> list[Path]:
-    """The lsi folders a command may write into: the dataset it works on (its reports, models, splits)."""
-    if args.command in ("validate", "train", "evaluate", "split", "prepare"):
+    """The lsi folders a command may write into: the dataset it works on (its reports, models, exports)."""
+    if args.command in ("validate", "train", "evaluate", "export"):
         return [Path(os.path.realpath(args.out))]
     return []
 

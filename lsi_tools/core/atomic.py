@@ -276,7 +276,13 @@ def _walk(root: Path) -> Iterator[tuple[str, str]]:
                     stack.append(r)
 
 
+_NEEDS_JSON = re.compile(r'[^\x20-\x7e]|["\\]')
+
+
 def _line(kind: str, rel: str) -> str:
+    """``kind "name"``: the name as a JSON string (plain ASCII names, nearly all, without calling json)."""
+    if _NEEDS_JSON.search(rel) is None:
+        return f'{kind} "{rel}"\n'
     return f"{kind} {json.dumps(rel, ensure_ascii=False)}\n"
 
 
@@ -298,10 +304,13 @@ def read_inventory(folder: Path) -> dict[str, str] | None:
             out: dict[str, str] = {}
             for line in fh:
                 kind, _, rel = line.rstrip("\n").partition(" ")
-                try:
-                    name = json.loads(rel)
-                except ValueError:
-                    return None  # not lsi's writing: trust none of it
+                if "\\" not in rel and len(rel) >= 2 and rel[0] == rel[-1] == '"' and '"' not in rel[1:-1]:
+                    name = rel[1:-1]  # a plain name: what json.loads would give, without calling it
+                else:
+                    try:
+                        name = json.loads(rel)
+                    except ValueError:
+                        return None  # not lsi's writing: trust none of it
                 if kind not in ("f", "l", "d") or not isinstance(name, str):
                     return None
                 out[name] = kind
@@ -335,6 +344,8 @@ def register(path: Path) -> None:
     if os.path.isdir(path) and not os.path.islink(path):  # a folder built elsewhere: everything inside it too
         base = "/".join(rel)
         lines.extend(_line(k, f"{base}/{r}") for k, r in _walk(Path(path)))
+        if os.path.isfile(Path(path) / MARKER):
+            lines.append(_line("f", f"{base}/{MARKER}"))
     data = "".join(lines).encode("utf-8", "surrogateescape")
     fd = os.open(root / MARKER, os.O_WRONLY | os.O_APPEND)
     try:

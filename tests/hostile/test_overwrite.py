@@ -189,3 +189,18 @@ def test_inventory_lists_every_entry_of_an_export(tmp_path):
     lines = (tmp_path / "exp" / MARKER).read_text().splitlines()[1:]
     assert sorted(json.loads(line[2:]) for line in lines) == sorted(found)
     assert np.all([line[0] in "fld" and line[1] == " " for line in lines])
+
+
+def test_an_export_inside_its_own_dataset_is_listed_and_replaced_with_it(tmp_path):
+    """Writing into the dataset the command reads is lsi writing into its own folder: listed, so a later
+    --overwrite of the dataset replaces the export too (and a user's file beside it stops it)."""
+    src = _csv(tmp_path / "src")
+    out = tmp_path / "ds"
+    assert _convert(src, out).code == 0
+    assert lsi("export", out, "--format", "tum", out / "exports" / "tum", "-q").code == 0
+    inv = read_inventory(out)
+    assert inv is not None and inv.get(f"exports/tum/{MARKER}") == "f" and inv.get("exports") == "d"
+    (out / "exports" / "mine.txt").write_text("mine")
+    assert _convert(src, out, "--overwrite").code == 1
+    (out / "exports" / "mine.txt").unlink()
+    assert _convert(src, out, "--overwrite").code == 0 and not (out / "exports").exists()
