@@ -35,8 +35,10 @@ import pyarrow.parquet as pq
 from lsi_tools.core.atomic import atomic_dir, atomic_file
 from lsi_tools.core.checks import check_frames, check_manifest, check_split_table
 from lsi_tools.core.errors import LsiError, OutputExistsError, SourceLayoutError, UsageError, ValidationError
+from lsi_tools.core.footer import footer_rows, open_parquet
 from lsi_tools.core.imagesize import image_size
 from lsi_tools.core.intrinsics import check_intrinsics
+from lsi_tools.core.limits import check_file_size, load_json
 from lsi_tools.core.layout import FRAME_ORDER, SPLIT_ORDER, ordered, write_table
 from lsi_tools.core.schema import POSE_CONVENTION, SCHEMA_VERSION, frame_schema, split_schema
 from lsi_tools.core.values import safe_name
@@ -187,41 +189,36 @@ def read_dataset(root: str | Path, columns: Sequence[str] | None = None) -> Data
 
 
 def _read_json_object(path: Path, what: str) -> dict[str, Any]:
-    """A UTF-8 JSON file holding one object, or a SourceLayoutError naming the line or byte."""
+    """A UTF-8 JSON file holding one object, within the size and nesting limits, or a SourceLayoutError naming
+    the line or byte."""
+    check_file_size(path, "json_bytes", "a JSON file")
     data = path.read_bytes()
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         raise SourceLayoutError(path, data[: e.start].count(b"\n") + 1, "UTF-8 text",
                                 f"byte 0x{data[e.start]:02x} at offset {e.start}") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise SourceLayoutError(path, e.lineno, "valid JSON", e.msg) from None
-    except (ValueError, RecursionError) as e:  # a 5000-digit integer, nesting deeper than Python's stack
-        raise SourceLayoutError(path, None, "valid JSON of a reasonable size", str(e)[:80]) from None
+    doc = load_json(text, path, "valid JSON of a reasonable size")
     if not isinstance(doc, dict):
         raise SourceLayoutError(path, None, what, f"a JSON {type(doc).__name__}")
     return doc
 
 
-def _read_parquet(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
-    """A Parquet file's table (or those of its columns), memory-mapped and fully validated (Parquet does not
-    check that strings are UTF-8 on reading)."""
-    try:
-        with pq.ParquetFile(path, memory_map=True) as pf:  # the file reader alone: no dataset layer to import
-            if columns is not None:
-                columns = list(dict.fromkeys(columns))
-                have = set(pf.schema_arrow.names)
-                missing = [c for c in columns if c not in have]
-                if missing:
-                    raise SourceLayoutError(path, None, f"a table with column(s) {', '.join(map(repr, missing))}",
-                                            f"none of that name ({len(have)} other columns)")
-            table = pf.read() if columns is None else _read_columns(pf, columns)
+def _read_parquet(path: Path, columns: Sequence[str] | None = None, max_rows: int | None = None,
+                  max_what: str = "") -> pa.Table:
+    """A Parquet file's table (or those of its columns), its footer checked first (``core.footer``), then
+    memory-mapped and fully validated (Parquet does not check that strings are UTF-8 on reading)."""
+    with open_parquet(path, max_rows, max_what) as pf:
+        if columns is not None:
+            columns = list(dict.fromkeys(columns))
+            have = set(pf.schema_arrow.names)
+            missing = [c for c in columns if c not in have]
+            if missing:
+                raise SourceLayoutError(path, None, f"a table with column(s) {', '.join(map(repr, missing))}",
+                                        f"none of that name ({len(have)} other columns)")
+        table = pf.read() if columns is None else _read_columns(pf, columns)
         table.validate(full=True)
-        return table
-    except (pa.ArrowException, OSError, ValueError, TypeError, KeyError, IndexError) as e:
-        raise SourceLayoutError(path, None, "a Parquet file", " ".join(str(e).split())[:120]) from None
+    return table
 
 
 def _read_columns(pf: pq.ParquetFile, columns: list[str]) -> pa.Table:
@@ -280,7 +277,9 @@ def read_split(root: str | Path, name: str) -> tuple[pa.Table, dict[str, Any]]:
     path = split_path(root, name)
     if not path.is_file():
         raise LsiError(f"{path}: no split named {name!r} (make one with 'lsi split')")
-    table = _read_parquet(path)
+    frames = footer_rows(Path(root, FRAMES))  # a split names each frame once: twice as many rows is no split
+    cap, why = (None, "") if frames is None else (2 * frames + 1024, f"twice frames.parquet's {frames:,}, +1024")
+    table = _read_parquet(path, max_rows=cap, max_what=why)
     fields = [(f.name, f.type) for f in table.schema]
     if [n for n, _ in fields] != ["image_id", "split"] or any(t not in (pa.string(), pa.large_string())
                                                                 for _, t in fields):
@@ -291,10 +290,14 @@ def read_split(root: str | Path, name: str) -> tuple[pa.Table, dict[str, Any]]:
             raise SourceLayoutError(path, col, "no missing values", f"{table.column(col).null_count} null(s)")
     raw = (table.schema.metadata or {}).get(b"lsi_split", b"{}")
     try:
-        info = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError, RecursionError) as e:
-        raise SourceLayoutError(path, "metadata lsi_split", "the split's parameters as JSON",
-                                " ".join(str(e).split())[:80]) from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SourceLayoutError(path, "metadata lsi_split", "the split's parameters as JSON (UTF-8)",
+                                f"the byte at offset {e.start}") from None
+    try:
+        info = load_json(text, path, "the split's parameters as JSON")
+    except SourceLayoutError as e:  # say where in the file: its metadata, not a line
+        raise SourceLayoutError(path, "metadata lsi_split", e.expected, e.found) from None
     if not isinstance(info, dict):
         raise SourceLayoutError(path, "metadata lsi_split", "a JSON object", f"a JSON {type(info).__name__}")
     return table.replace_schema_metadata(None).cast(split_schema()), info

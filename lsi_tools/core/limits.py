@@ -16,7 +16,7 @@ exhaust a 2-core, 24 GB machine.
 | pixels | 120 000 000 | pixels of one image (width x height, from its header, before decoding) |
 | cameras | 1 000 | cameras of one rig |
 | rows | 200 000 000 | rows of one frame table or split file |
-| bytes_per_row | 8 | the fewest bytes a Parquet row may take: a footer claiming more rows than that is refused |
+| bytes_per_row | 1 | the fewest bytes of file per Parquet row (frames, splits): lsi's tightest tables take 5.8 |
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ DEFAULTS: dict[str, int] = {
     "pixels": 120_000_000,
     "cameras": 1_000,
     "rows": 200_000_000,
-    "bytes_per_row": 8,
+    "bytes_per_row": 1,
 }
 
 

@@ -1,0 +1,160 @@
+"""The one way lsi opens a Parquet file of a dataset folder: its footer is checked before any column is read.
+
+A Parquet reader trusts the footer: it allocates for the rows, row groups and sizes the footer claims. A
+480-row file whose footer claims 10^12 rows, or 1 MB holding 10^8 rows of a constant column, would take
+gigabytes before a single value is checked. ``open_parquet`` reads the footer alone and refuses (one
+SourceLayoutError naming the file) a file whose claims are impossible or past the limits of ``core.limits``:
+
+- the file: ``PAR1`` at both ends, a footer shorter than the file and than ``MAX_FOOTER_BYTES``;
+- the schema: at most ``MAX_COLUMNS`` leaf columns, types nested at most ``MAX_NESTING`` deep (the frame
+  table's deepest, a list of float64, is 2);
+- the rows: at most limit ``rows``, the row groups' rows adding up to the file's, no more row groups than
+  rows (+1), and at least limit ``bytes_per_row`` bytes of file per row (the tightest table lsi writes,
+  identical orientations on a grid, takes 5.9; real poses take 50); a caller may cap the rows further (a
+  split file has no more rows than its frame table);
+- the column chunks: sizes >= 0 whose compressed total fits in the file, and none claiming to expand more
+  than ``MAX_EXPANSION`` times past ``EXPANSION_FLOOR`` bytes (zstd on a constant column of 128Ki rows gives
+  far less than the floor; a decompression bomb gives far more).
+
+What pyarrow raises on a corrupt file (ArrowInvalid, OSError, MemoryError, ...) becomes the same one line.
+The checks read only the footer pyarrow has already parsed: well under a millisecond per row group.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from lsi_tools.core.errors import LsiError, SourceLayoutError
+from lsi_tools.core.limits import limit, refusal
+
+MAX_FOOTER_BYTES = 64 << 20  # 200M rows in 128Ki-row groups with statistics take a few MB
+MAX_COLUMNS = 1024  # the frame table has 22
+MAX_NESTING = 8
+MAX_EXPANSION = 1000
+EXPANSION_FLOOR = 64 << 20
+
+# what a corrupt or hostile file makes pyarrow raise (ArrowMemoryError is a MemoryError, ArrowCapacityError
+# and ArrowInvalid ArrowException's, ...)
+READ_ERRORS = (pa.ArrowException, OSError, MemoryError, ValueError, TypeError, KeyError, IndexError,
+               OverflowError, RecursionError)
+
+
+def _refuse(path: Path, expected: str, found: str) -> SourceLayoutError:
+    return SourceLayoutError(path, None, f"a Parquet file with {expected}", found)
+
+
+def check_ends(path: Path) -> int:
+    """The file's size, after its magic bytes and footer length are checked (before pyarrow parses it)."""
+    size = os.stat(path).st_size
+    with open(path, "rb") as f:
+        head = f.read(4)
+        f.seek(max(0, size - 8))
+        tail = f.read(8)
+    if size < 12 or head != b"PAR1" or tail[4:] != b"PAR1":
+        raise _refuse(path, "PAR1 at its start and end", f"{size:,} bytes without them")
+    footer = struct.unpack("<I", tail[:4])[0]
+    if footer + 12 > size:
+        raise _refuse(path, "its footer inside it", f"a footer of {footer:,} bytes in a file of "
+                                                                f"{size:,}")
+    if footer > MAX_FOOTER_BYTES:
+        raise _refuse(path, f"a footer of at most {MAX_FOOTER_BYTES:,} bytes", f"{footer:,} bytes")
+    return size
+
+
+def _depth(t: pa.DataType) -> int:
+    """How deep a type nests (a list of float64: 2), walked without recursion."""
+    deepest, stack = 0, [(t, 1)]
+    while stack:
+        t, d = stack.pop()
+        deepest = max(deepest, d)
+        if d <= MAX_NESTING:
+            stack.extend((t.field(i).type, d + 1) for i in range(t.num_fields))
+    return deepest
+
+
+def check_schema(path: Path, pf: pq.ParquetFile) -> None:
+    md = pf.metadata
+    if md.num_columns > MAX_COLUMNS:
+        raise _refuse(path, f"at most {MAX_COLUMNS} columns", f"{md.num_columns:,} columns")
+    for f in pf.schema_arrow:
+        if _depth(f.type) > MAX_NESTING:
+            raise _refuse(path, f"columns nested at most {MAX_NESTING} deep", f"column {f.name[:80]!r} deeper")
+
+
+def check_rows(path: Path, md: pq.FileMetaData, size: int, max_rows: int | None, max_what: str) -> None:
+    n, groups = md.num_rows, md.num_row_groups
+    if n < 0 or n > limit("rows"):
+        raise _refuse(path, f"at most {limit('rows'):,} rows", refusal("rows", f"a footer claiming {n:,}"))
+    if max_rows is not None and n > max_rows:
+        raise _refuse(path, f"at most {max_rows:,} rows ({max_what})", f"a footer claiming {n:,}")
+    per_row = limit("bytes_per_row")
+    if n * per_row > size:
+        raise _refuse(path, f"at least {per_row} byte(s) of file per row",
+                      refusal("bytes_per_row", f"a footer claiming {n:,} rows in {size:,} bytes"))
+    if groups > n + 1:
+        raise _refuse(path, "no more row groups than rows", f"{groups:,} row groups for {n:,} rows")
+    claimed = [md.row_group(i).num_rows for i in range(groups)]
+    if any(r < 0 for r in claimed) or sum(claimed) != n:
+        raise _refuse(path, f"row groups adding up to the footer's {n:,} rows", f"{sum(claimed):,} in {groups}"
+                                                                              " row groups")
+
+
+def check_chunks(path: Path, md: pq.FileMetaData, size: int) -> None:
+    """Column chunk sizes: not negative, inside the file, and no decompression bomb."""
+    packed = 0
+    for i in range(md.num_row_groups):
+        rg = md.row_group(i)
+        for k in range(rg.num_columns):
+            c = rg.column(k)
+            comp, unc = c.total_compressed_size, c.total_uncompressed_size
+            if comp < 0 or unc < 0 or c.num_values < 0:
+                raise _refuse(path, "column chunk sizes >= 0", f"row group {i} column {c.path_in_schema[:80]!r}: "
+                                                              f"{comp}, {unc} bytes, {c.num_values} values")
+            if unc > EXPANSION_FLOOR and unc > MAX_EXPANSION * max(comp, 1):
+                raise _refuse(path, f"column chunks expanding at most {MAX_EXPANSION}x when decompressed",
+                              f"row group {i} column {c.path_in_schema[:80]!r}: {comp:,} bytes claiming {unc:,}")
+            packed += comp
+    if packed > size:
+        raise _refuse(path, "column chunks inside the file", f"{packed:,} bytes of chunks in a file of {size:,}")
+
+
+def check_footer(path: Path, pf: pq.ParquetFile, size: int, max_rows: int | None = None,
+                 max_what: str = "") -> None:
+    """Every footer check above, on an opened file (nothing of its data read yet)."""
+    md = pf.metadata
+    check_schema(path, pf)
+    check_rows(path, md, size, max_rows, max_what)
+    check_chunks(path, md, size)
+
+
+@contextmanager
+def open_parquet(path: str | Path, max_rows: int | None = None, max_what: str = "") -> Iterator[pq.ParquetFile]:
+    """A checked, memory-mapped ``pq.ParquetFile``; anything pyarrow raises while it is open (reading columns
+    included) becomes a SourceLayoutError naming the file."""
+    path = Path(path)
+    try:
+        size = check_ends(path)
+        with pq.ParquetFile(path, memory_map=True) as pf:  # the file reader alone: no dataset layer to import
+            check_footer(path, pf, size, max_rows, max_what)
+            yield pf
+    except LsiError:
+        raise
+    except READ_ERRORS as e:
+        raise SourceLayoutError(path, None, "a Parquet file", " ".join(str(e).split())[:120] or
+                                type(e).__name__) from None
+
+
+def footer_rows(path: str | Path) -> int | None:
+    """The rows a Parquet file's footer claims, or None when it cannot be read (the checked read says why)."""
+    try:
+        with pq.ParquetFile(path) as pf:
+            return int(pf.metadata.num_rows)
+    except READ_ERRORS:
+        return None
