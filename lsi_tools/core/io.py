@@ -38,8 +38,8 @@ from lsi_tools.core.errors import LsiError, OutputExistsError, SourceLayoutError
 from lsi_tools.core.footer import footer_rows, open_parquet
 from lsi_tools.core.imagesize import image_size
 from lsi_tools.core.intrinsics import check_intrinsics
-from lsi_tools.core.limits import check_file_size, load_json
 from lsi_tools.core.layout import FRAME_ORDER, SPLIT_ORDER, ordered, write_table
+from lsi_tools.core.limits import check_file_size, load_json
 from lsi_tools.core.schema import POSE_CONVENTION, SCHEMA_VERSION, frame_schema, split_schema
 from lsi_tools.core.values import safe_name
 from lsi_tools.core.version import __version__
