@@ -7,13 +7,28 @@ from pathlib import Path
 from typing import Any
 
 from lsi_tools.cli._console import err, escape, out, progress
-from lsi_tools.core.values import fraction, int_in, non_negative_float, positive_float, safe_name
+from lsi_tools.core.values import MAX_NAME_BYTES, fraction, int_in, non_negative_float, positive_float, safe_name
+
+# Names lsi derives from a split's later: SPLIT-control (a split name itself, so within MAX_NAME_BYTES), then
+# SPLIT-control-lstm.pt and SPLIT-points.npz (file names, far below 255 bytes once the name fits).
+LONGEST_SUFFIX = "-control"
+
+
+def split_name(text: str) -> str:
+    """A safe name that leaves room for every suffix lsi appends to it later (evaluate's control split)."""
+    name = safe_name(text)
+    room = MAX_NAME_BYTES - len(LONGEST_SUFFIX.encode())
+    if len(name.encode("utf-8")) > room:
+        raise argparse.ArgumentTypeError(f"expected a name of at most {room} bytes (lsi appends "
+                                         f"{LONGEST_SUFFIX!r} to it for the control split), found "
+                                         f"{len(name.encode('utf-8'))}")
+    return name
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("split", help="make a named train/test split by capture location")
     p.add_argument("out", metavar="OUT", type=Path)
-    p.add_argument("--name", required=True, type=safe_name, help="split name (file splits/NAME.parquet)")
+    p.add_argument("--name", required=True, type=split_name, help="split name (file splits/NAME.parquet)")
     p.add_argument("--mode", required=True, choices=["official", "random", "spatial"])
     p.add_argument("--test-fraction", type=fraction, default=0.2, help="share of locations in test (default 0.2)")
     p.add_argument("--min-gap", type=non_negative_float, default=2.0,

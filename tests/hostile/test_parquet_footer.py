@@ -169,3 +169,11 @@ def test_split_metadata_nested_too_deep(clean, tmp_path):
     pq.write_table(t.replace_schema_metadata({"lsi_split": "[" * 100_000 + "]" * 100_000}), path)
     res = run_cli("validate", root, "--split", "s")
     assert_one_line(res, "splits/s.parquet:metadata lsi_split", "nested at most")
+
+
+def test_split_name_leaves_room_for_the_control_suffix(clean, tmp_path):
+    root = _copy(clean, tmp_path)
+    res = run_cli("split", root, "--name", "n" * 195, "--mode", "random")
+    assert res.code == 2 and "at most 192 bytes" in res.err and "Traceback" not in res.err, res.err
+    assert not list((root / "splits").glob("n*"))
+    assert run_cli("split", root, "--name", "n" * 192, "--mode", "random").code == 0
