@@ -7,13 +7,13 @@ import argparse
 import dataclasses
 import difflib
 import importlib.util
-import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
 
 from lsi_tools.core.atomic import MARKER, owner, refuse_overlap, transient_name
 from lsi_tools.core.errors import LsiError, MissingExtraError, UsageError
+from lsi_tools.core.limits import check_file_size, load_json
 
 DATASET_FILES = ("dataset.json", "frames.parquet", "splits", "images", "cache")
 DESTINATIONS = {"convert": ("out",), "export": ("dest",), "synth": ("dest",), "demo": ("dir",),
@@ -69,8 +69,9 @@ def _dataset_inputs(root: Path) -> list[Path]:
     so writing there could destroy what the dataset points at."""
     out = [root / f for f in DATASET_FILES]
     try:
-        src = json.loads((root / "dataset.json").read_text(encoding="utf-8"))["source"]["root"]
-    except (OSError, ValueError, KeyError, TypeError, RecursionError):  # deeply nested JSON too
+        check_file_size(root / "dataset.json", "json_bytes", "a dataset manifest")
+        src = load_json((root / "dataset.json").read_bytes(), root / "dataset.json")["source"]["root"]
+    except (OSError, LsiError, KeyError, TypeError):
         return out  # an unreadable manifest is refused later, by the command's own reader
     if isinstance(src, str) and src:
         out.append(Path(src))

@@ -46,7 +46,8 @@ def _reap(p: subprocess.Popen, stdin: bytes | None, timeout: float) -> tuple[int
     def drain(name: str, f) -> None:  # type: ignore[no-untyped-def]
         bufs[name] = f.read()
 
-    readers = [threading.Thread(target=drain, args=(n, f), daemon=True) for n, f in (("out", p.stdout), ("err", p.stderr))]
+    pipes = (("out", p.stdout), ("err", p.stderr))
+    readers = [threading.Thread(target=drain, args=(n, f), daemon=True) for n, f in pipes]
     for t in readers:
         t.start()
     if p.stdin is not None:
