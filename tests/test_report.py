@@ -110,9 +110,12 @@ def test_add_section_updates_json_and_html(written, tmp_path):
 
 
 @pytest.mark.parametrize("bad, what", [
-    ({"title": "no id"}, "'id'"),
-    ({"id": "x", "title": "t", "tables": [{"columns": ["a", "b"], "rows": [[1]]}]}, "row 0 has 1 cells"),
-    ({"id": "x", "title": "t", "figures": [{"title": "f"}]}, "png_base64"),
+    ({"title": "no id"}, "report section: id: expected a string, found no value"),
+    ({"id": "x", "title": "t", "tables": [{"columns": ["a", "b"], "rows": [[1]]}]},
+     "tables[0].rows[0]: expected a list of 2 cells"),
+    ({"id": "x", "title": "t", "figures": [{"title": "f"}]}, "figures[0].png_base64: expected base64 PNG data"),
+    ({"id": "x", "title": "t", "figures": [{"title": "f", "png_base64": "PHNjcmlwdD4="}]}, "base64 PNG data"),
+    ({"id": "x", "title": "t", "text": ["ok", 3]}, "text[1]: expected a string, found 3"),
 ])
 def test_add_section_rejects_bad_sections(written, tmp_path, bad, what):
     jj = tmp_path / "r.json"

@@ -18,7 +18,7 @@ const data = [...page.matchAll(/<script type="application\/json" class="view3d-d
 const code = [...page.matchAll(/<script>([\s\S]*?)<\/script>/g)].map(m => m[1]).join('\n');
 const calls = {fill: 0, inside: 0, colours: new Set(), listeners: []};
 function el(tag) {
-  const e = {tag, children: [], className: '', innerHTML: '', appendChild(c) { this.children.push(c); },
+  const e = {tag, children: [], className: '', style: {}, appendChild(c) { this.children.push(c); },
              addEventListener(n, f) { calls.listeners.push(n); },
              setAttribute(k, v) { this[k] = v; calls.attrs = (calls.attrs || 0) + 1; }};
   if (tag === 'canvas') {
@@ -30,7 +30,7 @@ function el(tag) {
   return e;
 }
 const boxes = data.map(() => el('div'));
-global.document = {createElement: el,
+global.document = {createElement: el, createTextNode: (t) => ({text: t}),
   querySelectorAll: () => data.map((m, i) => ({textContent: m[1].replace(/<\\\//g, '</'),
                                                previousElementSibling: boxes[i]}))};
 global.window = {addEventListener(n) { calls.listeners.push(n); }};

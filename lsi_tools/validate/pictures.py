@@ -16,17 +16,20 @@ centimetres and at most ``MAX_3D_POINTS`` cameras are drawn, so a 10k-image page
 from __future__ import annotations
 
 import base64
-import html
 import io as _io
-import json
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
+from lsi_tools.core.errors import LsiError
 from lsi_tools.core.geometry import optical_axis
+from lsi_tools.core.imagesize import image_size
+from lsi_tools.core.limits import check_pixels
 from lsi_tools.core.schema import pose_arrays
+from lsi_tools.validate.html_safe import data_uri, json_script, number, text
 
 THUMB_PX = 128
 PER_SPLIT = 6          # sample images per split label
@@ -51,25 +54,44 @@ def pictures_plot(frames: pa.Table, root: Path, labels: np.ndarray, test_rows: n
 
 
 def thumbnail(path: Path, turns: int | None) -> str | None:
-    """A small upright JPEG of the image as base64, or None when it cannot be read."""
+    """A small upright JPEG of the image as base64, or None when it cannot be shown (see ``_thumb``)."""
+    return _thumb(path, turns)[0]
+
+
+def _thumb(path: Path, turns: int | None) -> tuple[str | None, str | None]:
+    """(base64 JPEG, None), or (None, why not). The header is read first and an image over the pixel limit
+    is never decoded (a few bytes can claim 10^10 pixels); any decoder failure is a reason, not a crash."""
     try:
         from PIL import Image
     except ImportError:
-        return None
+        return None, None
+    if not path.is_file():
+        return None, None  # a missing image is an error of the image checks already
     try:
-        with Image.open(path) as im:
-            im.thumbnail((THUMB_PX, THUMB_PX))
-            arr = np.rot90(np.asarray(im.convert("RGB")), k=int(turns or 0))
-    except (OSError, ValueError):
-        return None
+        w, h = image_size(path)
+        check_pixels(path, w, h)
+    except LsiError as e:
+        return None, str(e)
+    try:
+        with warnings.catch_warnings():  # Pillow's bomb warning: our own pixel limit was checked above
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                im.thumbnail((THUMB_PX, THUMB_PX))
+                arr = np.rot90(np.asarray(im.convert("RGB")), k=int(turns or 0) % 4)
+    except Exception as e:  # noqa: BLE001 -- a thumbnail is optional: any decoder failure only skips it
+        return None, f"{path}: cannot be decoded ({type(e).__name__}: {str(e)[:80]})"
     buf = _io.BytesIO()
     Image.fromarray(np.ascontiguousarray(arr)).save(buf, format="JPEG", quality=75)
-    return base64.b64encode(buf.getvalue()).decode("ascii")
+    return base64.b64encode(buf.getvalue()).decode("ascii"), None
 
 
 def _item(plot: dict[str, Any], row: int, caption: str) -> dict[str, str] | None:
     p = plot["paths"][row]
-    b64 = thumbnail(plot["root"] / p, plot["turns"][row]) if p is not None else None
+    if p is None:
+        return None
+    b64, why = _thumb(plot["root"] / p, plot["turns"][row])
+    if why is not None:
+        plot.setdefault("not_shown", []).append(why)
     return None if b64 is None else {"caption": caption, "jpeg_base64": b64}
 
 
@@ -116,31 +138,31 @@ def add_pictures(section: dict[str, Any], plot: dict[str, Any]) -> None:
     """Fill ``section``'s ``images`` and ``view3d`` (and say so in its text when no image could be shown)
     from the inputs of ``pictures_plot``."""
     section["images"], section["view3d"] = _strips(plot), _view3d(plot)
+    bad = list(dict.fromkeys(plot.get("not_shown", [])))
+    if bad:
+        section["text"] = [*section.get("text", []), f"{len(bad)} image(s) not shown; the first: {bad[0]}"]
     if not section["images"]:
         section["text"] = [*section.get("text", []), "No image could be shown: the dataset has no readable "
                            "images (poses only), or Pillow ([3d] extra) is not installed."]
 
 
 def render_pictures(section: dict[str, Any]) -> str:
-    """HTML of a section's image strips and 3-D view (empty when it has neither)."""
+    """HTML of a section's image strips and 3-D view (empty when it has neither); ``section`` is checked
+    (report_check), and every value goes through html_safe."""
     parts = []
     for strip in section.get("images", []):
-        cells = "".join(f'<figure class="thumb"><img alt="{html.escape(it["caption"])}" '
-                        f'src="data:image/jpeg;base64,{it["jpeg_base64"]}"><figcaption>'
-                        f'{html.escape(it["caption"])}</figcaption></figure>' for it in strip["items"])
-        parts.append(f'<h3>{html.escape(strip["title"])}</h3><div class="strip">{cells}</div>')
+        cells = "".join(f'<figure class="thumb"><img alt="{text(it["caption"])}" '
+                        f'src="{data_uri(it["jpeg_base64"], "jpeg")}"><figcaption>'
+                        f'{text(it["caption"])}</figcaption></figure>' for it in strip["items"])
+        parts.append(f'<h3>{text(strip["title"])}</h3><div class="strip">{cells}</div>')
     v = section.get("view3d")
     if v:
         shown, total = v.get("shown_of_total", [0, 0])
-        note = f" (showing {shown} of {total} cameras)" if shown < total else ""
+        note = f" (showing {number(shown)} of {number(total)} cameras)" if shown < total else ""
         parts.append(f'<h3>Cameras in 3-D{note}: drag to turn, scroll to zoom</h3><div class="view3d" '
-                     f'id="view3d-{html.escape(section["id"])}"></div>'
-                     f'<script type="application/json" class="view3d-data">{_json_script(v)}</script>')
+                     f'id="view3d-{text(section["id"])}"></div>'
+                     f'<script type="application/json" class="view3d-data">{json_script(v)}</script>')
     return "\n".join(parts)
-
-
-def _json_script(v: dict[str, Any]) -> str:
-    return json.dumps(v, separators=(",", ":")).replace("</", "<\\/")
 
 
 # A small orbit viewer on a 2-D canvas: orthographic projection, drag to turn, wheel to zoom. No library, so
@@ -152,8 +174,9 @@ lg=document.createElement('div');cv.width=760;cv.height=540;cv.className='view3d
 box.appendChild(cv);box.appendChild(lg);var P=[],lo=[1e300,1e300,1e300],hi=[-1e300,-1e300,-1e300];
 d.traces.forEach(function(t){var n=t.x.length,a=new Float64Array(3*n);for(var i=0;i<n;i++){
 a[3*i]=t.x[i];a[3*i+1]=t.y[i];a[3*i+2]=t.z[i];for(var k=0;k<3;k++){lo[k]=Math.min(lo[k],a[3*i+k]);
-hi[k]=Math.max(hi[k],a[3*i+k]);}}P.push(a);var e=document.createElement('div');
-e.innerHTML='<span style="background:'+t.color+'"></span>'+t.name.replace(/</g,'&lt;');lg.appendChild(e);});
+hi[k]=Math.max(hi[k],a[3*i+k]);}}P.push(a);var e=document.createElement('div'),
+sw=document.createElement('span');sw.style.background=t.color;e.appendChild(sw);
+e.appendChild(document.createTextNode(t.name));lg.appendChild(e);});
 var c=[0,1,2].map(function(k){return P.length?(lo[k]+hi[k])/2:0;}),
 r=Math.max(1e-9,Math.max.apply(null,[0,1,2].map(function(k){return P.length?hi[k]-lo[k]:1;}))),
 yaw=-0.6,pitch=1.0,zoom=1,g=cv.getContext('2d');

@@ -28,15 +28,18 @@ A cell is a string, a number or null. The page shows a number exactly as the JSO
 from __future__ import annotations
 
 import base64
-import html
 import io as _io
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from lsi_tools.core.errors import LsiError, MissingExtraError, OutputExistsError
+from lsi_tools.core.limits import check_file_size, load_json
+from lsi_tools.validate import report_check
+from lsi_tools.validate.html_safe import data_uri, number, text
 from lsi_tools.validate.pictures import (
     COLOURS,
     PICTURE_CSS,
@@ -49,6 +52,7 @@ from lsi_tools.validate.pictures import (
 MAX_MAP_POINTS = 20_000  # positions drawn on the map (sampled per label); the numbers use every image
 MAX_ARROWS = 1_500       # viewing directions drawn
 MAX_BARS = 40            # categories in a bar chart (the largest ones; the table keeps all)
+LABEL_CHARS = 40         # characters of a category name on a figure (the tables keep the whole name)
 
 
 # --------------------------------------------------------------------------- document
@@ -67,44 +71,23 @@ def build_document(report: Any, figures: bool = True) -> dict[str, Any]:
 
 
 def check_section(section: Any) -> None:
-    """LsiError naming what is wrong if ``section`` does not follow the section format above."""
-    if not isinstance(section, dict):
-        raise LsiError(f"report section: expected a dict, found {type(section).__name__}")
-    for key, typ in (("id", str), ("title", str)):
-        if not isinstance(section.get(key), typ):
-            raise LsiError(f"report section: expected {key!r} as a string, found {section.get(key)!r}")
-    for key in ("text", "tables", "figures"):
-        if not isinstance(section.get(key, []), list):
-            raise LsiError(f"report section {section['id']!r}: {key!r} must be a list")
-    for i, t in enumerate(section.get("tables", [])):
-        cols, rows = t.get("columns"), t.get("rows")
-        if not isinstance(cols, list) or not isinstance(rows, list):
-            raise LsiError(f"report section {section['id']!r}: table {i} needs 'columns' and 'rows' lists")
-        for j, r in enumerate(rows):
-            if not isinstance(r, list) or len(r) != len(cols):
-                raise LsiError(f"report section {section['id']!r}: table {i} row {j} has "
-                               f"{len(r) if isinstance(r, list) else 'no'} cells, expected {len(cols)}")
-    for i, f in enumerate(section.get("figures", [])):
-        if not isinstance(f.get("png_base64"), str):
-            raise LsiError(f"report section {section['id']!r}: figure {i} needs a 'png_base64' string")
+    """LsiError naming the field if ``section`` does not follow the section format above."""
+    report_check.check_section(section)
 
 
 def read_report(path: str | Path) -> dict[str, Any]:
-    """The JSON document of a report written by 'lsi validate --json' (LsiError naming the file otherwise)."""
+    """The checked JSON document of a report written by 'lsi validate --json': read within the JSON size and
+    depth limits and checked against the format above (LsiError naming the file and the JSON path)."""
     path = Path(path)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        check_file_size(path, "json_bytes", "a JSON report")
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise LsiError(f"{path}: no report here (write one with 'lsi validate --json')") from None
-    except json.JSONDecodeError as e:
-        raise LsiError(f"{path}:{e.lineno}: expected a JSON report, found invalid JSON ({e.msg})") from None
-    except UnicodeDecodeError as e:
-        raise LsiError(f"{path}: expected a JSON report (UTF-8), found the byte 0x{e.object[e.start]:02x} at "
-                       f"offset {e.start}") from None
-    except RecursionError:
-        raise LsiError(f"{path}: expected a JSON report, found JSON nested too deeply") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("sections"), list):
-        raise LsiError(f"{path}: expected a report with a 'sections' list")
+    except OSError as e:
+        raise LsiError(f"{path}: cannot read the report ({e.strerror or e})") from None
+    doc = load_json(raw, path, "a JSON report")
+    report_check.check_document(doc, str(path))
     return doc
 
 
@@ -129,11 +112,14 @@ def write_report(doc: dict[str, Any], json_path: str | Path | None = None, html_
                  overwrite: bool = False) -> None:
     """Write the document as JSON and/or HTML, each atomically; existing files only with ``overwrite``."""
     targets = [(Path(p), kind) for p, kind in ((json_path, "json"), (html_path, "html")) if p is not None]
+    report_check.check_document(doc, str(json_path or html_path or "report"))
     for p, _ in targets:
         check_target(p, overwrite)
-    for p, kind in targets:
-        text = json.dumps(doc, indent=1, allow_nan=False) + "\n" if kind == "json" else render_html(doc)
-        _write_atomic(p, text)
+    # Both texts first: a document the page refuses must not leave a rewritten JSON behind.
+    bodies = [json.dumps(doc, indent=1, allow_nan=False) + "\n" if kind == "json" else render_html(doc)
+              for _, kind in targets]
+    for (p, _), body in zip(targets, bodies, strict=True):
+        _write_atomic(p, body)
 
 
 def check_target(path: str | Path, overwrite: bool) -> None:
@@ -166,44 +152,46 @@ border-radius:4px}.high{background:#fde0dc}.medium{background:#fff3cd}.low{backg
 def _cell(v: Any) -> str:
     if v is None:
         return "<td>-</td>"
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        return f"<td>{html.escape(str(v))}</td>"
-    return f'<td class="n">{json.dumps(v)}</td>'
+    if isinstance(v, str):
+        return f"<td>{text(v)}</td>"
+    return f'<td class="n">{number(v)}</td>'
 
 
 def _table(t: dict[str, Any]) -> str:
-    cap = f"<caption>{html.escape(t['title'])}</caption>" if t.get("title") else ""
-    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in t["columns"])
+    cap = f"<caption>{text(t['title'])}</caption>" if t.get("title") else ""
+    head = "".join(f"<th>{text(c)}</th>" for c in t["columns"])
     body = "".join("<tr>" + "".join(_cell(v) for v in r) + "</tr>" for r in t["rows"])
     return f"<table>{cap}<thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
 def _section(s: dict[str, Any]) -> str:
-    parts = [f'<section id="{html.escape(s["id"])}"><h2>{html.escape(s["title"])}</h2>']
-    parts += [f"<p>{html.escape(str(p))}</p>" for p in s.get("text", [])]
+    parts = [f'<section id="{text(s["id"])}"><h2>{text(s["title"])}</h2>']
+    parts += [f"<p>{text(p)}</p>" for p in s.get("text", [])]
     parts += [_table(t) for t in s.get("tables", [])]
     for f in s.get("figures", []):
-        title = html.escape(f.get("title", ""))
-        parts.append(f'<figure><img alt="{title}" src="data:image/png;base64,{f["png_base64"]}">'
+        title = text(f.get("title", ""))
+        parts.append(f'<figure><img alt="{title}" src="{data_uri(f["png_base64"], "png")}">'
                      f"<figcaption>{title}</figcaption></figure>")
     parts.append(render_pictures(s))
     return "\n".join(parts) + "</section>"
 
 
 def render_html(doc: dict[str, Any]) -> str:
-    """One self-contained page: verdict, findings, then every section in order."""
+    """One self-contained page: verdict, findings, then every section in order. The document is checked
+    first (report_check), and every value is escaped for where it lands (html_safe)."""
+    report_check.check_document(doc, "report")
     title = f"lsi validate: {doc.get('root', '')}" + (f" (split {doc['split']})" if doc.get("split") else "")
     body_js = page_scripts(doc)
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-             f"<style>{_CSS}{PICTURE_CSS}</style></head><body><h1>{html.escape(title)}</h1>"]
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{text(title)}</title>"
+             f"<style>{_CSS}{PICTURE_CSS}</style></head><body><h1>{text(title)}</h1>"]
     v = doc.get("verdict")
-    if v:
-        parts.append(f'<p class="verdict {html.escape(v["level"])}">{html.escape(v["line"])}</p>')
+    if v:  # the level is one of a fixed list (checked), so it can name a CSS class
+        parts.append(f'<p class="verdict {text(v["level"])}">{text(v["line"])}</p>')
     c = doc.get("counts", {})
-    parts.append(f"<p>{'OK' if doc.get('ok') else 'FAILED'}: {c.get('error', 0)} error(s), "
-                 f"{c.get('warning', 0)} warning(s), {c.get('info', 0)} note(s)</p>")
-    rows = "".join(f'<tr><td class="{html.escape(f["level"])}">{html.escape(f["level"])}</td>'
-                   f"<td>{html.escape(f['code'])}</td><td>{html.escape(f['message'])}</td></tr>"
+    parts.append(f"<p>{'OK' if doc.get('ok') else 'FAILED'}: {number(c.get('error', 0))} error(s), "
+                 f"{number(c.get('warning', 0))} warning(s), {number(c.get('info', 0))} note(s)</p>")
+    rows = "".join(f'<tr><td class="{text(f["level"])}">{text(f["level"])}</td>'
+                   f"<td>{text(f['code'])}</td><td>{text(f['message'])}</td></tr>"
                    for f in doc.get("findings", []))
     parts.append("<h2>Findings</h2><table><thead><tr><th>level</th><th>code</th><th>message</th></tr></thead>"
                  f"<tbody>{rows}</tbody></table>")
@@ -226,8 +214,18 @@ def new_figure(w: float, h: float) -> Any:
 
 def _png(fig: Any) -> str:
     buf = _io.BytesIO()
-    fig.savefig(buf, format="png")
+    with warnings.catch_warnings():  # labels are cut (_label); a figure still too crowded is drawn as it is
+        warnings.filterwarnings("ignore", "constrained_layout not applied", UserWarning)
+        fig.savefig(buf, format="png")
     return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def label(name: Any, width: int = LABEL_CHARS) -> str:
+    """A dataset string as matplotlib text: '$' escaped (no mathtext: '$$' would stop the drawing) and cut
+    to ``width`` characters (a long name would squeeze the axes to nothing); the tables keep it whole."""
+    s = str(name)
+    s = s if len(s) <= width else s[: width - 1] + "\u2026"
+    return s.replace("$", r"\$")
 
 
 def figure_entry(fig: Any, title: str, data: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -271,7 +269,7 @@ def _map(plot: dict[str, Any]) -> dict[str, Any]:
         if keep < len(rows):  # downsample the picture only: every number in the report uses all rows
             rows = np.sort(rng.choice(rows, keep, replace=False))
         shown[n] = [int(len(rows)), int(np.sum(labels == n))]
-        ax.scatter(xy[rows, 0], xy[rows, 1], s=6, c=COLOURS.get(n, "#8c564b"), label=f"{n} ({shown[n][1]})",
+        ax.scatter(xy[rows, 0], xy[rows, 1], s=6, c=COLOURS.get(n, "#8c564b"), label=label(f"{n} ({shown[n][1]})"),
                    linewidths=0, zorder=3 if n == "test" else 2)
         k = rows[:: max(1, len(rows) * len(names) // MAX_ARROWS)]
         ax.quiver(xy[k, 0], xy[k, 1], d[k, 0], d[k, 1], color=COLOURS.get(n, "#8c564b"), angles="xy",
@@ -314,9 +312,12 @@ def _bars(plot: dict[str, Any], table: dict[str, Any]) -> dict[str, Any]:
     fig = new_figure(8, max(2.0, 0.28 * len(rows) + 1.2))
     ax = fig.add_subplot()
     left = np.zeros(len(rows))
+    # Two names cut to the same label would share one bar: a cut label keeps its rank to stay distinct.
+    names = [label(r[0]) if len(str(r[0])) <= LABEL_CHARS else f"{label(r[0], LABEL_CHARS - 4)} #{i + 1}"
+             for i, r in enumerate(rows)]
     for j, c in enumerate(cols):
         val = np.array([r[1 + j] for r in rows], float)
-        ax.barh([str(r[0]) for r in rows], val, left=left, color=COLOURS.get(c, "#8c564b"), label=c)
+        ax.barh(names, val, left=left, color=COLOURS.get(c, "#8c564b"), label=label(c))
         left += val
     ax.invert_yaxis()
     ax.set_xlabel("images")
