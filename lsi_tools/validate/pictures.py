@@ -140,7 +140,8 @@ def add_pictures(section: dict[str, Any], plot: dict[str, Any]) -> None:
     section["images"], section["view3d"] = _strips(plot), _view3d(plot)
     bad = list(dict.fromkeys(plot.get("not_shown", [])))
     if bad:
-        section["text"] = [*section.get("text", []), f"{len(bad)} image(s) not shown; the first: {bad[0]}"]
+        more = f"; and {len(bad) - 3} more" if len(bad) > 3 else ""
+        section["text"] = [*section.get("text", []), f"{len(bad)} image(s) not shown: {'; '.join(bad[:3])}{more}"]
     if not section["images"]:
         section["text"] = [*section.get("text", []), "No image could be shown: the dataset has no readable "
                            "images (poses only), or Pillow ([3d] extra) is not installed."]

@@ -18,6 +18,9 @@ from lsi_tools.core.errors import LsiError
 from lsi_tools.validate.html_safe import is_blob, is_colour, is_number
 
 VERDICT_LEVELS = ("high", "medium", "low", "unknown")
+_NUMBER_TYPES = {int, float}  # exact types, as json.loads makes them (bool is an int subclass: not here)
+_NUMBER_OR_NULL = {int, float, type(None)}
+_CELL_TYPES = {str, int, float, type(None)}
 FINDING_LEVELS = ("error", "warning", "info")
 
 
@@ -81,6 +84,8 @@ def _table(t: Any, at: str) -> None:
     n = len(t["columns"])
     for j, r in enumerate(_list(t.get("rows", MISSING), f"{at}.rows")):
         _need(isinstance(r, list) and len(r) == n, f"{at}.rows[{j}]", f"a list of {n} cells", r)
+        if set(map(type, r)) <= _CELL_TYPES:
+            continue
         for k, c in enumerate(r):
             _need(c is None or isinstance(c, str) or is_number(c), f"{at}.rows[{j}][{k}]",
                   "a string, a finite number or null", c)
@@ -102,11 +107,14 @@ def _strip(s: Any, at: str) -> None:
 
 
 def _coords(v: Any, at: str, n: int | None, nulls: bool) -> int:
+    """A list of numbers (or nulls): the types of a 20k-point list are checked at C speed, item by item only
+    to name a bad one; finiteness is the whole document's check (_non_finite)."""
     what = "a list of finite numbers" + (" or nulls" if nulls else "")
     _need(isinstance(v, list) and (n is None or len(v) == n), at, what + ("" if n is None else f" ({n} long)"), v)
-    for i, x in enumerate(v):
-        _need(is_number(x) or (nulls and x is None), f"{at}[{i}]", "a finite number" + (" or null" if nulls else ""),
-              x)
+    if not set(map(type, v)) <= (_NUMBER_OR_NULL if nulls else _NUMBER_TYPES):
+        for i, x in enumerate(v):  # numpy scalars (float subclasses) pass here; a bool or a string does not
+            _need(is_number(x) or (nulls and x is None), f"{at}[{i}]",
+                  "a finite number" + (" or null" if nulls else ""), x)
     return len(v)
 
 
