@@ -201,3 +201,27 @@ def test_a_geo_referenced_map_gets_a_lat_lon_graticule(tmp_path):
         doc = report.build_document(validate_dataset(ds.root))
         fig = next(s for s in doc["sections"] if s["id"] == "overview")["figures"][0]
         assert fig["data"]["latlon_graticule"] is expect
+
+
+def test_figures_take_any_category_name_quietly(tmp_path):
+    """Names are data: '$$' would be mathtext (a ParseException), a 150-character name squeezed the bar chart to
+    nothing (matplotlib's 'constrained_layout not applied' UserWarning on stderr). Both draw, with no warning."""
+    import warnings
+
+    import pyarrow.parquet as pq
+    from frames_factory import grid_frames
+
+    from lsi_tools.validate import validate_dataset
+
+    f = grid_frames(4, 2, seq="S" * 150)
+    i = f.schema.get_field_index("camera_id")
+    f = f.set_column(i, f.schema.field(i), pa.array(["$$", "$^{$"] * 4, pa.string()))
+    root = io.write_dataset(tmp_path / "ds", grid_frames(1, 1), minimal_manifest()).root
+    pq.write_table(f, root / io.FRAMES)  # by hand: the writer would refuse nothing here, but keep it foreign
+    io.write_split(root, "s", f.column("image_id").to_pylist(), ["train", "train", "test", "test"] * 2, {"params": {"m": "h"}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        doc = report.build_document(validate_dataset(root, "s"))
+        page = report.render_html(doc)
+    assert "$^{$" in page and "S" * 150 in page  # the tables keep the whole names
+    assert len([f for s in doc["sections"] for f in s["figures"]]) == 4
