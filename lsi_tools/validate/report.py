@@ -86,7 +86,12 @@ def read_report(path: str | Path) -> dict[str, Any]:
         raise LsiError(f"{path}: no report here (write one with 'lsi validate --json')") from None
     except OSError as e:
         raise LsiError(f"{path}: cannot read the report ({e.strerror or e})") from None
-    doc = load_json(raw, path, "a JSON report")
+    try:  # UTF-8 only, as lsi writes it (json.loads on bytes would guess UTF-16 from a stray 0xff 0xfe)
+        body = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise LsiError(f"{path}: expected a JSON report (UTF-8), found the byte 0x{raw[e.start]:02x} at "
+                       f"offset {e.start}") from None
+    doc = load_json(body, path, "a JSON report")
     report_check.check_document(doc, str(path))
     return doc
 

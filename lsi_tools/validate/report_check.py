@@ -151,8 +151,9 @@ def _section(s: Any, at: str) -> None:
 
 
 def _head(doc: dict[str, Any]) -> None:
-    _need(doc.get("lsi_report") == 1 and not isinstance(doc.get("lsi_report"), bool), "lsi_report",
-          "1 (a report written by lsi validate)", doc.get("lsi_report"))
+    version = doc.get("lsi_report", 1)  # absent in a report put together by hand: every other key is optional too
+    _need(version == 1 and not isinstance(version, bool), "lsi_report", "1 (a report written by lsi validate)",
+          version)
     _str(doc.get("root", ""), "root")
     _need(doc.get("split") is None or isinstance(doc["split"], str), "split", "a string or null", doc.get("split"))
     _need(isinstance(doc.get("ok", True), bool), "ok", "true or false", doc.get("ok"))
