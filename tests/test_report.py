@@ -217,11 +217,23 @@ def test_figures_take_any_category_name_quietly(tmp_path):
     i = f.schema.get_field_index("camera_id")
     f = f.set_column(i, f.schema.field(i), pa.array(["$$", "$^{$"] * 4, pa.string()))
     root = io.write_dataset(tmp_path / "ds", grid_frames(1, 1), minimal_manifest()).root
-    pq.write_table(f, root / io.FRAMES)  # by hand: the writer would refuse nothing here, but keep it foreign
-    io.write_split(root, "s", f.column("image_id").to_pylist(), ["train", "train", "test", "test"] * 2, {"params": {"m": "h"}})
+    pq.write_table(f, root / io.FRAMES)  # by hand, as a foreign tool might write it
+    io.write_split(root, "s", f.column("image_id").to_pylist(), ["train", "train", "test", "test"] * 2,
+                   {"params": {"m": "h"}})
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         doc = report.build_document(validate_dataset(root, "s"))
         page = report.render_html(doc)
     assert "$^{$" in page and "S" * 150 in page  # the tables keep the whole names
     assert len([f for s in doc["sections"] for f in s["figures"]]) == 4
+
+
+def test_json_in_a_script_block_cannot_end_the_block():
+    from lsi_tools.validate.html_safe import data_uri, is_colour, json_script
+
+    s = json_script({"name": "</script><!--<script>\u2028\u2029&"})
+    assert "<" not in s and ">" not in s and "&" not in s and s.isascii()
+    assert json.loads(s) == {"name": "</script><!--<script>\u2028\u2029&"}
+    assert not any(is_colour(c) for c in ("red", "#12345", "#fff;x:y", "#ffff", "url(x)", " #fff"))
+    with pytest.raises(ValueError):
+        data_uri(base64.b64encode(b"<svg onload=alert(1)>").decode(), "png")

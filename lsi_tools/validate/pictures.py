@@ -162,8 +162,14 @@ def render_pictures(section: dict[str, Any]) -> str:
         note = f" (showing {number(shown)} of {number(total)} cameras)" if shown < total else ""
         parts.append(f'<h3>Cameras in 3-D{note}: drag to turn, scroll to zoom</h3><div class="view3d" '
                      f'id="view3d-{text(section["id"])}"></div>'
-                     f'<script type="application/json" class="view3d-data">{json_script(v)}</script>')
+                     f'<script type="application/json" class="view3d-data">{json_script(_viewer_data(v))}</script>')
     return "\n".join(parts)
+
+
+def _viewer_data(v: dict[str, Any]) -> dict[str, Any]:
+    """What the viewer reads, and only that (checked fields; any other key of the JSON stays out of the page)."""
+    return {"traces": [{k: t[k] for k in ("name", "color", "x", "y", "z")} for t in v["traces"]],
+            "rays": {k: v["rays"][k] for k in "xyz"}, "shown_of_total": v.get("shown_of_total", [0, 0])}
 
 
 # A small orbit viewer on a 2-D canvas: orthographic projection, drag to turn, wheel to zoom. No library, so

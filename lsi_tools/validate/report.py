@@ -117,14 +117,22 @@ def write_report(doc: dict[str, Any], json_path: str | Path | None = None, html_
                  overwrite: bool = False) -> None:
     """Write the document as JSON and/or HTML, each atomically; existing files only with ``overwrite``."""
     targets = [(Path(p), kind) for p, kind in ((json_path, "json"), (html_path, "html")) if p is not None]
-    report_check.check_document(doc, str(json_path or html_path or "report"))
+    where = str(json_path or html_path or "report")
+    report_check.check_document(doc, where, whole=False)
     for p, _ in targets:
         check_target(p, overwrite)
     # Both texts first: a document the page refuses must not leave a rewritten JSON behind.
-    bodies = [json.dumps(doc, indent=1, allow_nan=False) + "\n" if kind == "json" else render_html(doc)
-              for _, kind in targets]
+    bodies = [_json_text(doc, where) if kind == "json" else _page(doc) for _, kind in targets]
     for (p, _), body in zip(targets, bodies, strict=True):
         _write_atomic(p, body)
+
+
+def _json_text(doc: dict[str, Any], where: str) -> str:
+    try:
+        return json.dumps(doc, indent=1, allow_nan=False) + "\n"
+    except ValueError:  # a NaN or infinity: named by its JSON path
+        report_check.non_finite(doc, where)
+        raise
 
 
 def check_target(path: str | Path, overwrite: bool) -> None:
@@ -184,7 +192,12 @@ def _section(s: dict[str, Any]) -> str:
 def render_html(doc: dict[str, Any]) -> str:
     """One self-contained page: verdict, findings, then every section in order. The document is checked
     first (report_check), and every value is escaped for where it lands (html_safe)."""
-    report_check.check_document(doc, "report")
+    report_check.check_document(doc, "report", whole=False)
+    return _page(doc)
+
+
+def _page(doc: dict[str, Any]) -> str:
+    """render_html of a checked document."""
     title = f"lsi validate: {doc.get('root', '')}" + (f" (split {doc['split']})" if doc.get("split") else "")
     body_js = page_scripts(doc)
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{text(title)}</title>"

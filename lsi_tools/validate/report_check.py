@@ -14,13 +14,15 @@ import json
 import math
 from typing import Any
 
+import numpy as np
+
 from lsi_tools.core.errors import LsiError
 from lsi_tools.validate.html_safe import is_blob, is_colour, is_number
 
 VERDICT_LEVELS = ("high", "medium", "low", "unknown")
 _NUMBER_TYPES = {int, float}  # exact types, as json.loads makes them (bool is an int subclass: not here)
 _NUMBER_OR_NULL = {int, float, type(None)}
-_CELL_TYPES = {str, int, float, type(None)}
+_SAFE_CELLS = {str, int, type(None)}  # a float may be NaN: cells with floats are checked one by one
 FINDING_LEVELS = ("error", "warning", "info")
 
 
@@ -84,7 +86,7 @@ def _table(t: Any, at: str) -> None:
     n = len(t["columns"])
     for j, r in enumerate(_list(t.get("rows", MISSING), f"{at}.rows")):
         _need(isinstance(r, list) and len(r) == n, f"{at}.rows[{j}]", f"a list of {n} cells", r)
-        if set(map(type, r)) <= _CELL_TYPES:
+        if set(map(type, r)) <= _SAFE_CELLS:
             continue
         for k, c in enumerate(r):
             _need(c is None or isinstance(c, str) or is_number(c), f"{at}.rows[{j}][{k}]",
@@ -107,14 +109,17 @@ def _strip(s: Any, at: str) -> None:
 
 
 def _coords(v: Any, at: str, n: int | None, nulls: bool) -> int:
-    """A list of numbers (or nulls): the types of a 20k-point list are checked at C speed, item by item only
-    to name a bad one; finiteness is the whole document's check (_non_finite)."""
+    """A list of finite numbers (or nulls): a 20k-point list is checked at C speed (types, then finiteness
+    with numpy), item by item only to name a bad one."""
     what = "a list of finite numbers" + (" or nulls" if nulls else "")
     _need(isinstance(v, list) and (n is None or len(v) == n), at, what + ("" if n is None else f" ({n} long)"), v)
-    if not set(map(type, v)) <= (_NUMBER_OR_NULL if nulls else _NUMBER_TYPES):
-        for i, x in enumerate(v):  # numpy scalars (float subclasses) pass here; a bool or a string does not
-            _need(is_number(x) or (nulls and x is None), f"{at}[{i}]",
-                  "a finite number" + (" or null" if nulls else ""), x)
+    if set(map(type, v)) <= (_NUMBER_OR_NULL if nulls else _NUMBER_TYPES):
+        a = np.array(v, dtype=np.float64)  # None -> NaN: as many NaNs as nulls, and no infinity, is all finite
+        if int(np.isnan(a).sum()) == (v.count(None) if nulls else 0) and not np.isinf(a).any():
+            return len(v)
+    for i, x in enumerate(v):  # numpy scalars (float subclasses) pass here; a bool, a string or NaN does not
+        _need(is_number(x) or (nulls and x is None), f"{at}[{i}]", "a finite number" + (" or null" if nulls else ""),
+              x)
     return len(v)
 
 
@@ -195,8 +200,11 @@ def _raise(where: str, bad: _Bad) -> None:
     raise LsiError(f"{at}: expected {bad.expected}, found {_show(bad.value)}") from None
 
 
-def check_document(doc: Any, where: str) -> None:
-    """LsiError naming ``where`` and the JSON path of the first value that breaks the report format."""
+def check_document(doc: Any, where: str, whole: bool = True) -> None:
+    """LsiError naming ``where`` and the JSON path of the first value that breaks the report format.
+
+    ``whole``: also refuse a NaN or infinity anywhere (also in ``data``, which the page does not show); the
+    writer leaves that to its JSON encoder (``non_finite``) and the page checks each number it shows."""
     try:
         _obj(doc, "")
         _head(doc)
@@ -205,6 +213,15 @@ def check_document(doc: Any, where: str) -> None:
             _section(s, f"sections[{i}]")
             _need(s["id"] not in ids, f"sections[{i}].id", "an id no other section has", s["id"])
             ids.add(s["id"])
+        if whole:
+            _non_finite(doc, "")
+    except _Bad as bad:
+        _raise(where, bad)
+
+
+def non_finite(doc: Any, where: str) -> None:
+    """LsiError naming the JSON path of the first NaN or infinity in ``doc`` (none: returns)."""
+    try:
         _non_finite(doc, "")
     except _Bad as bad:
         _raise(where, bad)
