@@ -110,9 +110,12 @@ def test_add_section_updates_json_and_html(written, tmp_path):
 
 
 @pytest.mark.parametrize("bad, what", [
-    ({"title": "no id"}, "'id'"),
-    ({"id": "x", "title": "t", "tables": [{"columns": ["a", "b"], "rows": [[1]]}]}, "row 0 has 1 cells"),
-    ({"id": "x", "title": "t", "figures": [{"title": "f"}]}, "png_base64"),
+    ({"title": "no id"}, "report section: id: expected a string, found no value"),
+    ({"id": "x", "title": "t", "tables": [{"columns": ["a", "b"], "rows": [[1]]}]},
+     "tables[0].rows[0]: expected a list of 2 cells"),
+    ({"id": "x", "title": "t", "figures": [{"title": "f"}]}, "figures[0].png_base64: expected base64 PNG data"),
+    ({"id": "x", "title": "t", "figures": [{"title": "f", "png_base64": "PHNjcmlwdD4="}]}, "base64 PNG data"),
+    ({"id": "x", "title": "t", "text": ["ok", 3]}, "text[1]: expected a string, found 3"),
 ])
 def test_add_section_rejects_bad_sections(written, tmp_path, bad, what):
     jj = tmp_path / "r.json"
@@ -198,3 +201,39 @@ def test_a_geo_referenced_map_gets_a_lat_lon_graticule(tmp_path):
         doc = report.build_document(validate_dataset(ds.root))
         fig = next(s for s in doc["sections"] if s["id"] == "overview")["figures"][0]
         assert fig["data"]["latlon_graticule"] is expect
+
+
+def test_figures_take_any_category_name_quietly(tmp_path):
+    """Names are data: '$$' would be mathtext (a ParseException), a 150-character name squeezed the bar chart to
+    nothing (matplotlib's 'constrained_layout not applied' UserWarning on stderr). Both draw, with no warning."""
+    import warnings
+
+    import pyarrow.parquet as pq
+    from frames_factory import grid_frames
+
+    from lsi_tools.validate import validate_dataset
+
+    f = grid_frames(4, 2, seq="S" * 150)
+    i = f.schema.get_field_index("camera_id")
+    f = f.set_column(i, f.schema.field(i), pa.array(["$$", "$^{$"] * 4, pa.string()))
+    root = io.write_dataset(tmp_path / "ds", grid_frames(1, 1), minimal_manifest()).root
+    pq.write_table(f, root / io.FRAMES)  # by hand, as a foreign tool might write it
+    io.write_split(root, "s", f.column("image_id").to_pylist(), ["train", "train", "test", "test"] * 2,
+                   {"params": {"m": "h"}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        doc = report.build_document(validate_dataset(root, "s"))
+        page = report.render_html(doc)
+    assert "$^{$" in page and "S" * 150 in page  # the tables keep the whole names
+    assert len([f for s in doc["sections"] for f in s["figures"]]) == 4
+
+
+def test_json_in_a_script_block_cannot_end_the_block():
+    from lsi_tools.validate.html_safe import data_uri, is_colour, json_script
+
+    s = json_script({"name": "</script><!--<script>\u2028\u2029&"})
+    assert "<" not in s and ">" not in s and "&" not in s and s.isascii()
+    assert json.loads(s) == {"name": "</script><!--<script>\u2028\u2029&"}
+    assert not any(is_colour(c) for c in ("red", "#12345", "#fff;x:y", "#ffff", "url(x)", " #fff"))
+    with pytest.raises(ValueError):
+        data_uri(base64.b64encode(b"<svg onload=alert(1)>").decode(), "png")
