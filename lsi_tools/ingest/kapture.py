@@ -39,7 +39,7 @@ from lsi_tools.core.geometry import compose, invert, rotation_error_deg
 from lsi_tools.core.interpolate import AFTER_END, BEFORE_START, GAP_TOO_LONG, interpolate_trajectory
 from lsi_tools.core.values import positive_float
 from lsi_tools.ingest.base import FrameChunk, option
-from lsi_tools.ingest.kit import SourceRoot, base_manifest, sha256_file
+from lsi_tools.ingest.kit import SourceRoot, base_manifest, missing_note, sha256_file
 from lsi_tools.ingest.readers import kapture as kr
 from lsi_tools.ingest.readers.text import optional_file
 from lsi_tools.ingest.readers.trajectories import NS_PER_UNIT
@@ -96,6 +96,10 @@ class Kapture:
         rig_ids = set(rigs.key.tolist()) if rigs is not None else set()
         traj = kr.read_trajectories(sdir / "trajectories.txt", set(sensors.types) | rig_ids)
         rec = kr.read_records_camera(sdir / "records_camera.txt", sensors)
+        unit = NS_PER_UNIT[self.time_unit]
+        why = f"from --time-unit {self.time_unit}"
+        kr.to_ns(rec.path, rec.line, rec.timestamp, self.time_unit, unit, why)  # timestamp_us below then fits
+        kr.to_ns(traj.path, traj.line, traj.key, self.time_unit, unit, why)     # and trajectory time differences
         root = SourceRoot(sdir / "records_data")
 
         def locate(i: int) -> tuple[Path, int]:
@@ -198,7 +202,7 @@ class Kapture:
         cidx = pa.array(_index_in(rec.device[keep], np.array([c.id for c in cams], object)))
         ts = rec.timestamp[keep]
         n = len(keep)
-        self._state.update(n=n, missing=n - int(exists.sum()))
+        self._state.update(n=n, missing=n - int(exists.sum()), first=str(rel[0]) if n else None)
         rel_a, dev_a = pa.array(rel, pa.string()), pa.array(device, pa.string())
         return FrameChunk({
             "image_id": pc.binary_join_element_wise(self.scene + "/", pc.replace_substring_regex(
@@ -236,8 +240,8 @@ class Kapture:
             first = ", ".join(x["image"] for x in left["images"][:3])
             notes.append(f"warning: {left['count']} of {left['count'] + s['n']} images left out, not guessed "
                          f"({what}), e.g. {first}; all in dataset.json 'left_out'")
-        if s["missing"]:
-            notes.append(f"{s['missing']} of {s['n']} images missing under sensors/records_data (poses kept)")
+        if note := missing_note(s["missing"], s["n"], "sensors/records_data", s["first"]):
+            notes.append(note)
         return base_manifest(
             f"kapture/{self.scene}", "kapture", "kapture 1.1 (text)", Path(self.src) / "sensors" / "records_data",
             s["files"], licence="as provided by the data's owner (not stated in the kapture folder)",

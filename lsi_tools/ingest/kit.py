@@ -10,6 +10,7 @@
 - ``single_camera_columns``: the frame columns of a format with one camera per image (each image its own
   capture location), from its images and world_from_cam poses;
 - ``refuse_non_finite``, ``expect_first_line``: row and magic-line checks at the source line;
+- ``missing_note``: the manifest note on listed images that are not there (one wording for every converter);
 - ``base_manifest``: the skeleton of a converter's part of dataset.json.
 
 A converter that uses these writes only what is particular to its format (see converters/README.md).
@@ -32,7 +33,7 @@ from lsi_tools.core.io import file_sha256 as sha256_file  # one streamed file ha
 from lsi_tools.ingest.paths import Locate, SourceRoot
 
 __all__ = ["Images", "Locate", "QuatNorms", "SourceRoot", "base_manifest", "expect_first_line", "find_images",
-           "image_sizes", "refuse_non_finite", "sha256_bytes", "sha256_file", "single_camera_columns",
+           "image_sizes", "missing_note", "refuse_non_finite", "sha256_bytes", "sha256_file", "single_camera_columns",
            "unit_quaternions"]
 
 ROUNDING = 1e-9  # |norm - 1| below this is float rounding, not worth a word
@@ -148,6 +149,19 @@ def single_camera_columns(fmt: str, scene: str, images: Images, q_world_from_cam
         "world_from_cam_t": np.asarray(centres, np.float64), "is_ceiling": np.zeros(n, bool),
         "width": images.widths, "height": images.heights, "image_path": images.out_paths(f"images/{scene}/"),
     }
+
+
+def missing_note(missing: int, n: int, where: str | Path, first: str | None = None) -> str | None:
+    """'M of N images missing under WHERE (poses kept)', or None when none is. When every image is missing the
+    conversion still succeeds (poses only, as with a release whose images are downloaded separately), but the
+    note is a warning naming the first path looked for: a list whose paths are all wrong is the usual cause."""
+    if not missing:
+        return None
+    if missing < n:
+        return f"{missing} of {n} images missing under {where} (poses kept)"
+    eg = f", e.g. {first}" if first else ""
+    return (f"warning: all {n} of {n} images missing under {where}{eg}: poses only (are the image paths relative "
+            "to that folder?)")
 
 
 def base_manifest(name: str, fmt: str, version: str, root: str | Path, files: dict[str, str], *, licence: str,

@@ -43,7 +43,7 @@ from lsi_tools.core.geometry import compose, elevation_deg, quat_canonical, quat
 from lsi_tools.core.interpolate import AFTER_END, BEFORE_START, GAP_TOO_LONG, interpolate_trajectory
 from lsi_tools.core.values import float_in, non_negative_float, positive_float
 from lsi_tools.ingest.base import FrameChunk, option
-from lsi_tools.ingest.kit import SourceRoot, sha256_file
+from lsi_tools.ingest.kit import SourceRoot, missing_note, sha256_file
 from lsi_tools.ingest.readers.georef_file import GeorefFile, read_georef_file
 from lsi_tools.ingest.readers.image_list import ImageList, read_image_list
 from lsi_tools.ingest.readers.rig_kalibr import RIG_FRAME_RE
@@ -138,6 +138,8 @@ class RigCapture:
         self._state.update(rig=rig, traj=traj, geo=geo, seq=seq, notes=notes, files=files, left=left,
                            root=imgs.root, time_base=time_base)
         existing = sroot.find(imgs.rel_path[keep], lambda i: imgs.line_of(int(keep[i])))
+        if note := missing_note(len(keep) - int(existing.sum()), len(keep), imgs.root, str(imgs.rel_path[keep[0]])):
+            notes.append(note)
         sources = sroot.sources(imgs.rel_path[keep], existing) if existing.any() else None
         q_wr, t_wr = res.q[keep], res.centre[keep]
         for s in range(0, len(keep), CHUNK_ROWS):

@@ -54,6 +54,13 @@ def write_split_lists(root: Path, image_ids: list[str], split: list[str | None])
         (root / f"tum-lsi_{name}.txt").write_text("".join(lines))
 
 
+class _NoAliases(yaml.SafeDumper):
+    """Every value written out: lsi's YAML reader refuses the anchors PyYAML writes for an object used twice."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 def write_rig_yaml(path: Path, rig: Rig, rig_id: str) -> None:
     cams = []
     for k, cam in enumerate(rig.cameras):
@@ -68,7 +75,7 @@ def write_rig_yaml(path: Path, rig: Rig, rig_id: str) -> None:
             "(x forward, y left, z up);\n# t is the camera centre in the rig frame (m). The trajectory is "
             "looked up at t_image + time_offset_ms / 1000.\n")
     doc = {"lsi_rig": 1, "rig_id": rig_id, "cameras": cams}
-    path.write_text(head + yaml.safe_dump(doc, sort_keys=False, width=1000))
+    path.write_text(head + yaml.dump(doc, Dumper=_NoAliases, sort_keys=False, width=1000))
 
 
 def write_trajectory(path: Path, times: np.ndarray, q_world_from_rig: np.ndarray, t: np.ndarray) -> None:
@@ -89,7 +96,7 @@ def write_georef_yaml(path: Path, proj: str, q_crs_from_world: np.ndarray, t: np
     doc = {"crs": proj, "crs_from_world": {"scale": 1.0, "q_wxyz": [float(v) for v in q_crs_from_world],
                                            "t": [float(v) for v in t]}}
     path.write_text("# [E, N, H] = crs_from_world(p_world); the same chain as geo-reference.xml\n"
-                    + yaml.safe_dump(doc, sort_keys=False, width=1000))
+                    + yaml.dump(doc, Dumper=_NoAliases, sort_keys=False, width=1000))
 
 
 def write_ground_truth(path: Path, cols: dict[str, Any], meta: dict[str, str]) -> None:

@@ -9,7 +9,9 @@
 - ``records_camera.txt``: ``timestamp, device_id, image_path`` (relative to ``sensors/records_data/``).
 
 Lines starting with ``#`` are comments; fields are separated by a comma and optional spaces; timestamps are
-integers of a unit the dataset chooses. Every id must be known, every key listed once; rotations are unit
+integers of a unit the dataset chooses (``to_ns`` converts them, refusing at its line one whose nanoseconds, or
+differences of two, would not fit int64: |t| <= 2**62 ns, about 146 years either side of 1970; negative times
+are kept). ``rigs.txt`` is a rig configuration and has limit ``yaml_bytes`` (core.limits). Every id must be known, every key listed once; rotations are unit
 quaternions within 1e-3 (then normalised), translations and intrinsics finite, focal lengths and sizes positive.
 """
 
@@ -22,12 +24,14 @@ from pathlib import Path
 import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.limits import check_file_size
 from lsi_tools.ingest.kit import unit_quaternions
 from lsi_tools.ingest.readers.rig_model import COLMAP_PARAMS
 from lsi_tools.ingest.readers.text import decode_lines
 from lsi_tools.ingest.readers.text_table import read_table, row_line
 
 QUAT_TOL = 1e-3
+MAX_ABS_NS = 1 << 62  # |t| in ns: t * unit and t1 - t2 then both fit int64
 ONE_FOCAL = {"SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL", "SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE",
              "SIMPLE_DIVISION", "SIMPLE_FISHEYE"}
 CAMERA_TYPES = ("camera", "depth")  # kapture's camera-like sensor types (both carry a camera model)
@@ -75,6 +79,19 @@ class RecordsCamera:
 
     def line(self, i: int) -> int:
         return row_line(self.data, i)
+
+
+def to_ns(path: Path, line: Callable[[int], int], ticks: np.ndarray, unit: str, ns_per_unit: int,
+          chosen_by: str) -> np.ndarray:
+    """Integer timestamps of ``unit`` -> int64 ns; a value out of range is refused at its line, naming what chose
+    the unit (``chosen_by``, e.g. the option: a wrong unit is the usual cause, seconds asked of microseconds)."""
+    bound = MAX_ABS_NS // ns_per_unit
+    bad = np.flatnonzero((ticks > bound) | (ticks < -bound))
+    if len(bad):
+        i = int(bad[0])
+        raise SourceLayoutError(path, line(i), f"a timestamp within +-{bound:,} {unit} (2**62 ns, about 146 years "
+                                f"either side of 1970; the unit {unit} {chosen_by})", f"{int(ticks[i])}")
+    return ticks * ns_per_unit
 
 
 def _size(path: Path, n: int, tok: str, what: str) -> int:
@@ -175,6 +192,7 @@ def _refuse_repeats(path: Path, a: np.ndarray, b: np.ndarray, line: Callable[[in
 def read_rigs(path: Path, sensors: Sensors | None) -> Poses:
     """sensor_from_rig rows; rig ids must not be sensor ids, members must be sensors (of ``sensors`` when
     given), each in one rig."""
+    check_file_size(path, "yaml_bytes", "a kapture rigs.txt (a rig configuration)")
     rigs = _poses(path, "'rig_id, sensor_id, qw, qx, qy, qz, tx, ty, tz' (kapture rigs.txt)", "ssfffffff")
     rig_ids = set(rigs.key.tolist())
     types = sensors.types if sensors is not None else dict.fromkeys(rigs.device.tolist(), "camera")

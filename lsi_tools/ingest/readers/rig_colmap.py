@@ -12,13 +12,17 @@ import numpy as np
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import invert
 from lsi_tools.ingest.readers.lined import get_field, get_numbers, line_of
-from lsi_tools.ingest.readers.rig_model import COLMAP_PARAMS, Rig, RigCamera, check_unique_ids, unit_quat
+from lsi_tools.ingest.readers.rig_model import (
+    COLMAP_PARAMS, Rig, RigCamera, check_camera_count, check_unique_ids, unit_quat,
+)
 
 
 def read_colmap_rig(path: Path, doc: Any) -> Rig:
-    if len(doc) != 1:
-        raise SourceLayoutError(path, line_of(doc), "exactly one rig in rig_config.json", f"{len(doc)} rigs")
+    if not isinstance(doc, list) or len(doc) != 1:
+        raise SourceLayoutError(path, line_of(doc), "exactly one rig in rig_config.json (a list of one)",
+                                f"{len(doc)} rigs" if isinstance(doc, list) else type(doc).__name__)
     cams = get_field(path, doc[0], "cameras", list, "a list of cameras")
+    check_camera_count(path, line_of(doc[0], "cameras"), len(cams))
     out, lines = [], []
     for cam in cams:
         prefix = get_field(path, cam, "image_prefix", str, "the image path prefix of this camera")

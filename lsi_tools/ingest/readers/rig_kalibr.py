@@ -17,6 +17,7 @@ COLMAP model and keep null intrinsics (noted). A NaN or infinity anywhere is ref
 
 from __future__ import annotations
 
+import heapq
 import re
 from pathlib import Path
 from typing import Any
@@ -26,13 +27,14 @@ import numpy as np
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import compose, invert, rotation_error_deg
 from lsi_tools.ingest.readers.lined import get_field, get_numbers, line_of
-from lsi_tools.ingest.readers.rig_model import MAX_SIDE, Rig, RigCamera, rigid_matrix
+from lsi_tools.ingest.readers.rig_model import MAX_SIDE, Rig, RigCamera, check_camera_count, rigid_matrix
 
 CHAIN_TOL_M, CHAIN_TOL_DEG = 1e-3, 0.01
 KALIBR_DISTORTION = {"none": ("PINHOLE", 0), "radtan": ("OPENCV", 4), "equidistant": ("OPENCV_FISHEYE", 4),
                      "fov": ("FOV", 1)}
-RIG_FRAME_RE = re.compile(r"auto|imu|cam\d+")
-_PAIR_RE = re.compile(r"T_cam(\d+)_cam(\d+)")
+RIG_FRAME_RE = re.compile(r"auto|imu|cam[0-9]{1,6}")
+_CAM_RE = re.compile(r"cam[0-9]{1,6}")  # ASCII digits, a bounded count: int() of them is cheap and cannot fail
+_PAIR_RE = re.compile(r"T_cam([0-9]{1,6})_cam([0-9]{1,6})")
 
 Pose = tuple[np.ndarray, np.ndarray]   # (q (4,), t (3,)) of one a_from_b transform
 
@@ -65,10 +67,11 @@ def _chain_edges(path: Path, doc: Any, names: list[str]) -> list[tuple[int, int,
         cam = doc[names[k]]
         if "T_cn_cnm1" in cam:
             edges.append((k, k - 1, rigid_matrix(path, cam, "T_cn_cnm1"), f"{names[k]}.T_cn_cnm1"))
-    for key in doc:
-        m = _PAIR_RE.fullmatch(str(key))
-        if m is None:
-            continue
+    pairs = [(k, m) for k in doc if isinstance(k, str) and (m := _PAIR_RE.fullmatch(k)) is not None]
+    if len(pairs) > len(names):  # a chain needs len(names) - 1; more is no calibration but work per entry
+        raise SourceLayoutError(path, line_of(doc, pairs[len(names)][0]), f"at most {len(names)} top-level "
+                                "T_camN_camM transforms (one per camera)", f"{len(pairs)}")
+    for key, m in pairs:
         a, b = int(m.group(1)), int(m.group(2))
         if a == b or a >= len(names) or b >= len(names):
             raise SourceLayoutError(path, line_of(doc, key), f"T_camN_camM between two cameras of the file "
@@ -93,35 +96,49 @@ def _disagreement(a: Pose, b: Pose) -> tuple[float, float]:
 
 def _from_cam0(edges: list[tuple[int, int, Pose, str]], names: list[str], notes: list[str]) -> dict[int, Pose]:
     """camk_from_cam0 for every camera the chain reaches from cam0; a transform that closes a loop is
-    checked against the others (a warning when it disagrees)."""
+    checked against the others (a warning when it disagrees). Edges are taken in file order among those that
+    touch a known camera (a heap of their indices), so each edge is looked at once: O(e log e), not O(e^2)."""
     known: dict[int, Pose] = {0: (np.array([1.0, 0, 0, 0]), np.zeros(3))}
-    pending = list(edges)
-    while pending:
-        for e in pending:
-            a, b, a_from_b, _ = e
-            if a in known and b in known:
-                dm, dd = _disagreement(a_from_b, _rel(known[a], known[b]))
-                if dm > CHAIN_TOL_M or dd > CHAIN_TOL_DEG:
-                    notes.append(f"warning: {e[3]} disagrees with the rest of the camera chain by "
-                                 f"{dm * 1000:.3f} mm / {dd:.4f} deg; the first transform reaching {names[a]} used")
-            elif b in known:
-                q, t = compose(a_from_b[0], a_from_b[1], known[b][0], known[b][1])
-                known[a] = (q[0], t[0])
-            elif a in known:
-                q_ba, t_ba = invert(a_from_b[0], a_from_b[1])
-                q, t = compose(q_ba, t_ba, known[a][0], known[a][1])
-                known[b] = (q[0], t[0])
-            else:
-                continue
-            pending.remove(e)
-            break
+    touching: dict[int, list[int]] = {}
+    for i, (a, b, _, _) in enumerate(edges):
+        touching.setdefault(a, []).append(i)
+        touching.setdefault(b, []).append(i)
+    heap = list(touching.get(0, []))
+    heapq.heapify(heap)
+    done: set[int] = set()
+    while heap:
+        i = heapq.heappop(heap)
+        if i in done:
+            continue
+        done.add(i)
+        a, b, a_from_b, where = edges[i]
+        if a in known and b in known:
+            dm, dd = _disagreement(a_from_b, _rel(known[a], known[b]))
+            if dm > CHAIN_TOL_M or dd > CHAIN_TOL_DEG:
+                notes.append(f"warning: {where} disagrees with the rest of the camera chain by "
+                             f"{dm * 1000:.3f} mm / {dd:.4f} deg; the first transform reaching {names[a]} used")
+            continue
+        if b in known:
+            q, t = compose(a_from_b[0], a_from_b[1], known[b][0], known[b][1])
+            new = a
         else:
-            break  # the rest reach no known camera
+            q_ba, t_ba = invert(a_from_b[0], a_from_b[1])
+            q, t = compose(q_ba, t_ba, known[a][0], known[a][1])
+            new = b
+        known[new] = (q[0], t[0])
+        for j in touching[new]:
+            if j not in done:
+                heapq.heappush(heap, j)
     return known
 
 
 def read_kalibr_rig(path: Path, doc: Any, rig_frame: str) -> Rig:
-    names = sorted((k for k in doc if re.fullmatch(r"cam\d+", str(k))), key=lambda k: int(k[3:]))
+    if not isinstance(doc, dict):
+        raise SourceLayoutError(path, line_of(doc), "a Kalibr camchain: a mapping of cam0, cam1, ...",
+                                type(doc).__name__)
+    names = [k for k in doc if isinstance(k, str) and _CAM_RE.fullmatch(k)]
+    check_camera_count(path, line_of(doc), len(names))
+    names.sort(key=lambda k: int(k[3:]))
     if names != [f"cam{i}" for i in range(len(names))]:
         raise SourceLayoutError(path, line_of(doc), "cameras cam0, cam1, ... without holes", ", ".join(names))
     cams = [doc[n] for n in names]

@@ -20,9 +20,9 @@ import numpy as np
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import invert
 from lsi_tools.ingest.readers import kapture as kr
-from lsi_tools.ingest.readers.rig_model import Rig, RigCamera
+from lsi_tools.ingest.readers.rig_model import Rig, RigCamera, check_camera_count
 from lsi_tools.ingest.readers.text import optional_file
-from lsi_tools.ingest.readers.text_table import read_table
+from lsi_tools.ingest.readers.text_table import read_table, row_line
 
 NS_PER_US = 1000
 
@@ -36,6 +36,7 @@ def is_kapture_file(path: Path) -> bool:
 def read_kapture_rig(path: Path, rig_frame: str = "auto") -> Rig:
     sensors = kr.read_sensors(path.parent / "sensors.txt") if optional_file(path.parent / "sensors.txt") else None
     rigs = kr.read_rigs(path, sensors)
+    check_camera_count(path, None, len(rigs.key))
     ids = list(dict.fromkeys(rigs.key.tolist()))
     if len(ids) != 1:
         raise SourceLayoutError(path, rigs.line(0) if ids else None, "one rig", f"rigs {', '.join(ids[:6])}")
@@ -60,5 +61,8 @@ def read_kapture_rig(path: Path, rig_frame: str = "auto") -> Rig:
 
 def read_kapture_records(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, Path]:
     """records_camera.txt for an image list: (times in ns from microseconds, camera ids, paths, their root)."""
-    ts, cam, rel = read_table(path, path.read_bytes(), "iss", ",", "'timestamp, device_id, image_path' (kapture)")
-    return ts * NS_PER_US, cam, rel, path.parent / "records_data"
+    data = path.read_bytes()
+    ts, cam, rel = read_table(path, data, "iss", ",", "'timestamp, device_id, image_path' (kapture)")
+    line = lambda i: row_line(data, i)  # noqa: E731
+    return kr.to_ns(path, line, ts, "us", NS_PER_US, "is what lsi convert rig reads records_camera.txt in"), cam, rel, \
+        path.parent / "records_data"

@@ -16,7 +16,9 @@ from typing import Any
 
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.ingest.readers.lined import get_field, get_numbers, line_of
-from lsi_tools.ingest.readers.rig_model import COLMAP_PARAMS, MAX_SIDE, Rig, RigCamera, check_unique_ids, unit_quat
+from lsi_tools.ingest.readers.rig_model import (
+    COLMAP_PARAMS, MAX_SIDE, Rig, RigCamera, check_camera_count, check_unique_ids, unit_quat,
+)
 
 
 def _intrinsics(path: Path, cam: Any) -> tuple[str | None, int | None, int | None, tuple[float, ...] | None]:
@@ -42,6 +44,7 @@ def read_lsi_rig(path: Path, doc: Any) -> Rig:
     cams = get_field(path, doc, "cameras", list, "a list of cameras")
     if not cams:
         raise SourceLayoutError(path, line_of(doc, "cameras"), "at least one camera", "an empty list")
+    check_camera_count(path, line_of(doc, "cameras"), len(cams))
     out = []
     for cam in cams:
         cid = str(get_field(path, cam, "id", (str, int), "the camera id used in the image list"))

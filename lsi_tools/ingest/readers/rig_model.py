@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.limits import limit, refusal
 from lsi_tools.core.geometry import matrix_to_quat, orthonormalize, quat_normalize
 from lsi_tools.ingest.readers.lined import get_field, line_of
 
@@ -81,6 +82,13 @@ def rigid_matrix(path: Path, obj: Any, key: str) -> tuple[np.ndarray, np.ndarray
                                 "an orthonormal matrix with det +1) and a last row 0 0 0 1",
                                 f"deviation {dev[0]:.3g}")
     return matrix_to_quat(rot)[0], m[:3, 3].copy()
+
+
+def check_camera_count(path: Path, line: int | None, n: int) -> None:
+    """Refuse a rig of more cameras than limit ``cameras`` before any work is done per camera."""
+    if n > limit("cameras"):
+        raise SourceLayoutError(path, line, f"a rig of at most {limit('cameras'):,} cameras",
+                                refusal("cameras", f"{n:,} cameras"))
 
 
 def check_unique_ids(path: Path, ids: list[str], lines: list[int | None]) -> None:
