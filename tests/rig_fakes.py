@@ -12,6 +12,13 @@ from kit import jpeg_bytes
 S = 0.5 ** 0.5  # cos(45 deg) = sin(45 deg)
 
 
+class _NoAliases(yaml.SafeDumper):
+    """PyYAML writes an object used twice as an anchor + alias, which lsi's YAML reader refuses; write it out."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
 def camera(cid: str, q: tuple = (1.0, 0.0, 0.0, 0.0), t: tuple = (0.0, 0.0, 0.0), **extra: Any) -> dict[str, Any]:
     cam = {"id": cid, "model": "PINHOLE", "width": 640, "height": 480, "params": [500.0, 500.0, 320.0, 240.0],
            "rig_from_cam": {"q_wxyz": list(q), "t": list(t)}}
@@ -25,7 +32,7 @@ def write_lsi_rig(path: Path, cameras: list[dict[str, Any]], rig_id: str = "trol
     if path.suffix == ".json":
         path.write_text(json.dumps(doc, indent=2))
     else:
-        path.write_text(yaml.safe_dump(doc, sort_keys=False))
+        path.write_text(yaml.dump(doc, Dumper=_NoAliases, sort_keys=False))
     return path
 
 
@@ -61,7 +68,7 @@ def two_sample_capture(root: Path, cameras: list[dict[str, Any]], images: list[t
 
 def kalibr_camchain(path: Path, cams: dict[str, dict[str, Any]]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(yaml.safe_dump(cams, default_flow_style=None, sort_keys=False))
+    path.write_text(yaml.dump(cams, Dumper=_NoAliases, default_flow_style=None, sort_keys=False))
     return path
 
 
@@ -81,5 +88,5 @@ def kalibr_cam(t_cn_cnm1: list[list[float]] | None = None, t_cam_imu: list[list[
 
 
 def write_georef(path: Path, doc: dict[str, Any]) -> Path:
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    path.write_text(yaml.dump(doc, Dumper=_NoAliases, sort_keys=False))
     return path
