@@ -235,6 +235,9 @@ def load_lined(path: Path) -> Any:
         if plain_json is not None:  # valid JSON libyaml cannot read (surrogate-pair escapes): values, no lines
             return _checked_json(path, plain_json)
         mark = e.problem_mark or e.context_mark
+        if "nesting depth" in str(e.problem):  # libyaml's own bound (1000), met while it scans ahead of us
+            raise SourceLayoutError(path, mark.line + 1 if mark else None, f"a document nested at most "
+                                    f"{limit('depth')} levels deep", refusal("depth", "deeper nesting")) from None
         raise SourceLayoutError(path, mark.line + 1 if mark else None, "valid YAML",
                                 str(e.problem or e.context)) from None
     except yaml.YAMLError as e:  # ReaderError: a control character (a position, not a mark)
