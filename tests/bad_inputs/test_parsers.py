@@ -198,6 +198,13 @@ CASES = [
      ["trajectories.txt:4", "without NUL bytes", "offset"]),
     ("PNG header (validate)", cut(23), (), 1, ["frame00001.png", "23 bytes"]),
     ("PNG header (validate)", put(png_bytes(64, 0)), (), 1, ["frame00001.png", "64x0"]),
+    # YAML read strictly (issue 21): anchors, duplicate keys and YAML 1.1 numbers are refused at their line
+    ("rig lsi yaml", sub(b"rig_id: trolley", b"rig_id: &a trolley"), (), 1, ["rig.yaml:2", "anchors and aliases"]),
+    ("rig lsi yaml", sub(b"rig_id: trolley", b"rig_id: trolley\nrig_id: other"), (), 1,
+     ["rig.yaml:3", "each key once", "first at line 2"]),
+    ("rig lsi yaml", sub(b"width: 640", b"width: 0x280"), (), 1, ["rig.yaml:", "'width'", "'0x280'"]),
+    ("rig lsi json", sub(b'"lsi_rig": 1', b'"lsi_rig": 1, "lsi_rig": 1'), (), 1, ["rig.json:2", "each key once"]),
+    ("Kalibr camchain", sub(b"cam0:", b"cam0: &c"), (), 1, ["camchain.yaml:", "anchors and aliases"]),
 ]
 
 
