@@ -27,7 +27,10 @@ import numpy as np
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import compose, invert, rotation_error_deg
 from lsi_tools.ingest.readers.lined import get_field, get_numbers, line_of
-from lsi_tools.ingest.readers.rig_model import MAX_SIDE, Rig, RigCamera, check_camera_count, rigid_matrix
+from lsi_tools.ingest.readers.rig_model import (
+    MAX_SIDE, Rig, RigCamera, check_camera_count, rigid_matrices,
+    rigid_matrix,
+)
 
 CHAIN_TOL_M, CHAIN_TOL_DEG = 1e-3, 0.01
 KALIBR_DISTORTION = {"none": ("PINHOLE", 0), "radtan": ("OPENCV", 4), "equidistant": ("OPENCV_FISHEYE", 4),
@@ -62,11 +65,9 @@ def _kalibr_intrinsics(path: Path, name: str, cam: Any, notes: list[str]
 
 def _chain_edges(path: Path, doc: Any, names: list[str]) -> list[tuple[int, int, Pose, str]]:
     """Every camera-to-camera transform the file gives: (a, b, a_from_b, where it came from)."""
-    edges = []
-    for k in range(1, len(names)):
-        cam = doc[names[k]]
-        if "T_cn_cnm1" in cam:
-            edges.append((k, k - 1, rigid_matrix(path, cam, "T_cn_cnm1"), f"{names[k]}.T_cn_cnm1"))
+    ks = [k for k in range(1, len(names)) if "T_cn_cnm1" in doc[names[k]]]
+    q, t = rigid_matrices(path, [doc[names[k]] for k in ks], "T_cn_cnm1")   # one batch for the whole chain
+    edges = [(k, k - 1, (q[i], t[i]), f"{names[k]}.T_cn_cnm1") for i, k in enumerate(ks)]
     pairs = [(k, m) for k in doc if isinstance(k, str) and (m := _PAIR_RE.fullmatch(k)) is not None]
     if len(pairs) > len(names):  # a chain needs len(names) - 1; more is no calibration but work per entry
         raise SourceLayoutError(path, line_of(doc, pairs[len(names)][0]), f"at most {len(names)} top-level "
@@ -80,18 +81,27 @@ def _chain_edges(path: Path, doc: Any, names: list[str]) -> list[tuple[int, int,
     return edges
 
 
-def _rel(a_from_c: Pose, b_from_c: Pose) -> Pose:
-    """a_from_b = a_from_c * inv(b_from_c)."""
+def _rel_all(a_from_c: Pose, b_from_c: Pose) -> Pose:
+    """a_from_b = a_from_c * inv(b_from_c), for batches (N, 4) / (N, 3) or one pose broadcast over them."""
     q_cb, t_cb = invert(b_from_c[0], b_from_c[1])
-    q, t = compose(a_from_c[0], a_from_c[1], q_cb, t_cb)
+    return compose(a_from_c[0], a_from_c[1], q_cb, t_cb)
+
+
+def _rel(a_from_c: Pose, b_from_c: Pose) -> Pose:
+    q, t = _rel_all(a_from_c, b_from_c)
     return q[0], t[0]
 
 
+def _disagreement_all(a: Pose, b: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """(metres, degrees) between a_from_b transforms: the distance between the origins of frame a they put in
+    frame b (camera centres), and the angle between their rotations; batches like ``_rel_all``."""
+    ca, cb = invert(a[0], a[1])[1], invert(b[0], b[1])[1]
+    return np.linalg.norm(ca - cb, axis=-1), rotation_error_deg(a[0], b[0])
+
+
 def _disagreement(a: Pose, b: Pose) -> tuple[float, float]:
-    """(metres, degrees) between two a_from_b transforms: the distance between the origins of frame a they
-    put in frame b (camera centres), and the angle between their rotations."""
-    ca, cb = invert(a[0], a[1])[1][0], invert(b[0], b[1])[1][0]
-    return float(np.linalg.norm(ca - cb)), float(rotation_error_deg(a[0], b[0])[0])
+    dm, dd = _disagreement_all(a, b)
+    return float(dm[0]), float(dd[0])
 
 
 def _from_cam0(edges: list[tuple[int, int, Pose, str]], names: list[str], notes: list[str]) -> dict[int, Pose]:
@@ -155,22 +165,24 @@ def read_kalibr_rig(path: Path, doc: Any, rig_frame: str) -> Rig:
         raise SourceLayoutError(path, line_of(doc, miss), f"{miss}.T_cam_imu (rig frame imu)", "missing")
     notes: list[str] = []
     chain = _from_cam0(_chain_edges(path, doc, names), names, notes)
-    imu = [rigid_matrix(path, c, "T_cam_imu") for c in cams] if has_imu else None   # camk_from_imu
+    imu = rigid_matrices(path, cams, "T_cam_imu") if has_imu else None   # camk_from_imu, (N, 4) and (N, 3)
     complete = len(chain) == len(names)
     if frame != "imu" and not complete and imu is None:
         k = min(set(range(len(names))) - set(chain))
         raise SourceLayoutError(path, line_of(doc, names[k]), f"{names[k]}.T_cn_cnm1 (camN_from_camN-1), a top-level "
                                 f"T_{names[k]}_camM or T_cam_imu for every camera", "none of them")
     if frame == "imu":
-        rig_from = [invert(q, t) for q, t in imu]  # type: ignore[union-attr]
+        rig_from = invert(*imu)  # type: ignore[misc]
         used = "T_cam_imu"
     elif complete:
         f = int(frame[3:])
-        rig_from = [_as_batch(_rel(chain[f], chain[k])) for k in range(len(names))]
+        from_cam0 = (np.stack([chain[k][0] for k in range(len(names))]),
+                     np.stack([chain[k][1] for k in range(len(names))]))
+        rig_from = _rel_all((from_cam0[0][f], from_cam0[1][f]), from_cam0)
         used = "the camera chain"
     else:
         f = int(frame[3:])
-        rig_from = [_as_batch(_rel(imu[f], imu[k])) for k in range(len(names))]  # type: ignore[index]
+        rig_from = _rel_all((imu[0][f], imu[1][f]), imu)  # type: ignore[index]
         used = "T_cam_imu"
     if imu is not None and complete:
         _check_chain(names, chain, imu, used, notes)
@@ -178,20 +190,19 @@ def read_kalibr_rig(path: Path, doc: Any, rig_frame: str) -> Rig:
     for k, (name, cam) in enumerate(zip(names, cams, strict=True)):
         model, width, height, params = _kalibr_intrinsics(path, name, cam, notes)
         shift = float(get_field(path, cam, "timeshift_cam_imu", (int, float), "seconds", 0.0))
-        q_rc, t_rc = rig_from[k]
-        out.append(RigCamera(name, q_rc[0], t_rc[0], model, width, height, params, 1000.0 * shift))
+        out.append(RigCamera(name, rig_from[0][k], rig_from[1][k], model, width, height, params, 1000.0 * shift))
     return Rig(path.stem, tuple(out), path, "kalibr", frame, notes)
 
 
-def _as_batch(p: Pose) -> tuple[np.ndarray, np.ndarray]:
-    return p[0][None], p[1][None]
-
-
-def _check_chain(names: list[str], chain: dict[int, Pose], imu: list[Pose], used: str, notes: list[str]) -> None:
+def _check_chain(names: list[str], chain: dict[int, Pose], imu: Pose, used: str, notes: list[str]) -> None:
     """With both the camera chain and T_cam_imu given, say where they disagree (``used`` is the one taken)."""
-    for k in range(1, len(names)):
-        via_imu = _rel(imu[k], imu[0])          # camk_from_cam0 = camk_from_imu * inv(cam0_from_imu)
-        dm, dd = _disagreement(chain[k], via_imu)
+    if len(names) < 2:
+        return
+    via_imu = _rel_all((imu[0][1:], imu[1][1:]), (imu[0][0], imu[1][0]))  # camk_from_imu * inv(cam0_from_imu)
+    by_chain = (np.stack([chain[k][0] for k in range(1, len(names))]),
+                np.stack([chain[k][1] for k in range(1, len(names))]))
+    dms, dds = _disagreement_all(by_chain, via_imu)
+    for k, dm, dd in zip(range(1, len(names)), dms.tolist(), dds.tolist(), strict=True):
         if dm > CHAIN_TOL_M or dd > CHAIN_TOL_DEG:
             notes.append(f"warning: {names[k]}: the camera chain and T_cam_imu disagree by {dm * 1000:.3f} mm / "
                          f"{dd:.4f} deg; {used} used")

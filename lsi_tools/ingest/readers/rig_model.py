@@ -67,21 +67,35 @@ def unit_quat(path: Path, line: int | None, q: np.ndarray) -> np.ndarray:
 
 def rigid_matrix(path: Path, obj: Any, key: str) -> tuple[np.ndarray, np.ndarray]:
     """(q, t) of a 4x4 row-major rigid transform (Kalibr's T_*), refusing a non-rotation."""
-    rows = get_field(path, obj, key, list, "a 4x4 matrix")
-    m = np.asarray(rows, dtype=object)
-    if m.shape != (4, 4) or not all(isinstance(x, int | float) for x in m.ravel()):
-        raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: a 4x4 matrix of numbers", repr(rows)[:60])
-    m = m.astype(np.float64)
-    if not np.isfinite(m).all():
-        r = int(np.flatnonzero(~np.isfinite(m).all(axis=1))[0])
+    q, t = rigid_matrices(path, [obj], key)
+    return q[0], t[0]
+
+
+def rigid_matrices(path: Path, objs: list[Any], key: str) -> tuple[np.ndarray, np.ndarray]:
+    """(q (N, 4), t (N, 3)) of the 4x4 transform ``key`` of each mapping in ``objs``, checked in one batch (a rig
+    of a thousand cameras is one SVD call, not a thousand); the first bad one is refused at its line."""
+    mats = np.empty((len(objs), 4, 4))
+    for i, obj in enumerate(objs):
+        rows = get_field(path, obj, key, list, "a 4x4 matrix")
+        if len(rows) != 4 or not all(isinstance(r, list) and len(r) == 4 and all(
+                isinstance(x, int | float) for x in r) for r in rows):
+            raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: a 4x4 matrix of numbers", repr(rows)[:60])
+        mats[i] = rows
+    bad = np.flatnonzero(~np.isfinite(mats).all(axis=(1, 2)))
+    if len(bad):
+        obj = objs[int(bad[0])]
+        rows = obj[key]
+        r = int(np.flatnonzero(~np.isfinite(mats[bad[0]]).all(axis=1))[0])
         raise SourceLayoutError(path, line_of(rows, r), f"{key!r}: a 4x4 matrix of finite numbers",
                                 f"row {r + 1} {rows[r]!r}"[:60])
-    rot, dev = orthonormalize(m[:3, :3])
-    if not dev[0] <= MATRIX_TOL or not np.allclose(m[3], [0, 0, 0, 1]):
-        raise SourceLayoutError(path, line_of(obj, key), f"{key!r}: a rotation (entries within {MATRIX_TOL:g} of "
-                                "an orthonormal matrix with det +1) and a last row 0 0 0 1",
-                                f"deviation {dev[0]:.3g}")
-    return matrix_to_quat(rot)[0], m[:3, 3].copy()
+    rot, dev = orthonormalize(mats[:, :3, :3])
+    bad = np.flatnonzero(~(dev <= MATRIX_TOL) | ~np.isclose(mats[:, 3], [0, 0, 0, 1]).all(axis=1))
+    if len(bad):
+        i = int(bad[0])
+        raise SourceLayoutError(path, line_of(objs[i], key), f"{key!r}: a rotation (entries within {MATRIX_TOL:g} "
+                                "of an orthonormal matrix with det +1) and a last row 0 0 0 1",
+                                f"deviation {dev[i]:.3g}")
+    return matrix_to_quat(rot), mats[:, :3, 3].copy()
 
 
 def check_camera_count(path: Path, line: int | None, n: int) -> None:
