@@ -17,6 +17,7 @@ exhaust a 2-core, 24 GB machine.
 | cameras | 1 000 | cameras of one rig |
 | rows | 200 000 000 | rows of one frame table or split file |
 | bytes_per_row | 8 | the fewest bytes a Parquet row may take: a footer claiming more rows than that is refused |
+| yaml_nodes | 200 000 | values (scalars, lists, mappings) of one YAML or JSON rig / configuration file |
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ DEFAULTS: dict[str, int] = {
     "cameras": 1_000,
     "rows": 200_000_000,
     "bytes_per_row": 8,
+    "yaml_nodes": 200_000,  # a 1000-camera rig holds about 40 000; counted while the file is read
 }
 
 

@@ -203,3 +203,12 @@ def test_a_control_character_is_refused_at_its_line(tmp_path):
     p = tmp_path / "rig.yaml"
     p.write_text(RIG_HEAD + CAM.replace("cam0", "cam\x010"))
     refused(p, 4, "valid YAML")
+
+
+def test_a_document_of_too_many_values_is_refused_while_it_is_read(tmp_path):
+    p = tmp_path / "rig.yaml"
+    p.write_text(RIG_HEAD + "".join(f"  - {{id: c{i}, rig_from_cam: {{q_wxyz: [1, 0, 0, 0], t: [0, 0, 0]}}}}\n"
+                                    for i in range(20_000)))
+    res = run_cli(*rig_args(tmp_path, p.read_text()))
+    assert_one_line(res, "rig.yaml:", "at most 200,000 values", "LSI_LIMIT_YAML_NODES", code=1)
+    assert res.peak_mb < 1024 and res.wall_s < 30, (res.peak_mb, res.wall_s)

@@ -11,7 +11,8 @@ event stream (libyaml's when present), without recursion, and refused at their l
   gigabytes; a rig file has no use for them), or an explicit tag (``!!str``, ``!!python/...``);
 - a key twice in one mapping (YAML loaders keep the last silently): refused at the second;
 - containers nested deeper than limit ``depth`` (core.limits), counted as the events arrive, so a 100 000-deep
-  document stops at level 65; more than one document; a file over limit ``yaml_bytes`` (checked by stat);
+  document stops at level 65; more values than limit ``yaml_nodes`` (a 100 000-camera rig stops there, before
+  it is built); more than one document; a file over limit ``yaml_bytes`` (checked by stat);
 - a byte that is not UTF-8, or a byte order mark anywhere but at the very start (the YAML and JSON specs allow
   one there, and there only: it is skipped).
 
@@ -99,7 +100,7 @@ def compose(path: Path, text: str) -> Any:
     anchors, aliases, tags, merge and duplicate keys, more than one document and nesting over limit ``depth``."""
     from yaml import events as ev
 
-    cap = limit("depth")
+    cap, budget = limit("depth"), limit("yaml_nodes")
     parser = _parser(text)
     stack: list[list[Any]] = []  # [container, pending key or _NO_KEY, line of that key]
     root: Any = None
@@ -127,6 +128,10 @@ def compose(path: Path, text: str) -> Any:
                                  f"the anchor &{e.anchor}")
             if e.tag is not None:
                 raise _refuse_at(path, line, "a value without a YAML tag", f"the tag {e.tag}")
+            budget -= 1
+            if budget < 0:
+                raise _refuse_at(path, line, f"a document of at most {limit('yaml_nodes'):,} values",
+                                 refusal("yaml_nodes", "more"))
             if kind is ev.ScalarEvent:
                 value = plain_scalar(path, line, e.value) if e.implicit[0] else e.value
                 is_plain = bool(e.implicit[0])
