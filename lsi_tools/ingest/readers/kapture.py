@@ -11,8 +11,9 @@
 Lines starting with ``#`` are comments; fields are separated by a comma and optional spaces; timestamps are
 integers of a unit the dataset chooses (``to_ns`` converts them, refusing at its line one whose nanoseconds, or
 differences of two, would not fit int64: |t| <= 2**62 ns, about 146 years either side of 1970; negative times
-are kept). ``rigs.txt`` is a rig configuration and has limit ``yaml_bytes`` (core.limits). Every id must be known, every key listed once; rotations are unit
-quaternions within 1e-3 (then normalised), translations and intrinsics finite, focal lengths and sizes positive.
+are kept). ``rigs.txt`` is a rig configuration and has limit ``yaml_bytes`` (core.limits). Every id must be
+known, every key listed once; rotations are unit quaternions within 1e-3 (then normalised), translations and
+intrinsics finite, focal lengths and sizes positive.
 """
 
 from __future__ import annotations

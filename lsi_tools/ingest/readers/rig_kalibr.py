@@ -28,7 +28,11 @@ from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import compose, invert, rotation_error_deg
 from lsi_tools.ingest.readers.lined import get_field, get_numbers, line_of
 from lsi_tools.ingest.readers.rig_model import (
-    MAX_SIDE, Rig, RigCamera, check_camera_count, rigid_matrices,
+    MAX_SIDE,
+    Rig,
+    RigCamera,
+    check_camera_count,
+    rigid_matrices,
     rigid_matrix,
 )
 
@@ -180,9 +184,9 @@ def read_kalibr_rig(path: Path, doc: Any, rig_frame: str) -> Rig:
                      np.stack([chain[k][1] for k in range(len(names))]))
         rig_from = _rel_all((from_cam0[0][f], from_cam0[1][f]), from_cam0)
         used = "the camera chain"
-    else:
+    else:  # imu is set here: the chain is incomplete and the check above refused a file without T_cam_imu
         f = int(frame[3:])
-        rig_from = _rel_all((imu[0][f], imu[1][f]), imu)  # type: ignore[index]
+        rig_from = _rel_all((imu[0][f], imu[1][f]), imu)  # type: ignore[index, arg-type]
         used = "T_cam_imu"
     if imu is not None and complete:
         _check_chain(names, chain, imu, used, notes)

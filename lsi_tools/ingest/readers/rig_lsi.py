@@ -17,7 +17,13 @@ from typing import Any
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.ingest.readers.lined import get_field, get_numbers, line_of
 from lsi_tools.ingest.readers.rig_model import (
-    COLMAP_PARAMS, MAX_SIDE, Rig, RigCamera, check_camera_count, check_unique_ids, unit_quat,
+    COLMAP_PARAMS,
+    MAX_SIDE,
+    Rig,
+    RigCamera,
+    check_camera_count,
+    check_unique_ids,
+    unit_quat,
 )
 
 

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
-from lsi_tools.core.limits import limit, refusal
 from lsi_tools.core.geometry import matrix_to_quat, orthonormalize, quat_normalize
+from lsi_tools.core.limits import limit, refusal
 from lsi_tools.ingest.readers.lined import get_field, line_of
 
 QUAT_TOL = 1e-3
