@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -87,7 +88,7 @@ def check_depth(obj: Any, path: str | Path, what: str = "a document") -> None:
     while stack:
         o, d = stack.pop()
         if isinstance(o, dict):
-            items = o.values()
+            items: Iterable[Any] = o.values()
         elif isinstance(o, list | tuple):
             items = o
         else:
