@@ -11,6 +11,7 @@ import pytest
 from sevenscenes_fakes import noisy_pose, rot_z, tiny_scene, write_pose, write_split
 
 from lsi_tools.cli import main
+from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.io import read_dataset
 from lsi_tools.core.schema import column_array, pose_arrays
 
@@ -203,7 +204,8 @@ def test_read_all_reads_files_larger_than_one_chunk(tmp_path):
 
 def test_matrix_files_fast_and_slow_paths_read_the_same_numbers():
     """The Arrow path (all files at once) and the Python path (taken when Arrow refuses something Python
-    reads: a BOM, CR line ends, '0.1_0') give the same float64 values."""
+    reads: a BOM, CR line ends) give the same float64 values; '0.1_0', which Python's float reads, is refused
+    by both (issue 21: one number grammar, core.numbers)."""
     from lsi_tools.ingest.readers.text import _matrix_fast, matrix_files
 
     rows = ["9.9935108e-001\t-2.6544460e-002\t2.4366399e-002\t-3.2245651e-001", "0 1 0 0.1", "0 0 1 -1e-300",
@@ -211,8 +213,10 @@ def test_matrix_files_fast_and_slow_paths_read_the_same_numbers():
     expected = [[float(v) for v in r.split()] for r in rows]
     crlf = ("\r\n".join(rows) + "\r\n").encode()
     fast = [crlf, crlf.replace(b"\t", b"   ").replace(b"\r\n", b"\n")]
-    slow = [crlf.replace(b"\r\n", b"\r"), b"\xef\xbb\xbf" + crlf, crlf.replace(b"0.1", b"0.1_0")]
+    slow = [crlf.replace(b"\r\n", b"\r"), b"\xef\xbb\xbf" + crlf]
     assert _matrix_fast(fast, 4, 4) is not None and all(_matrix_fast([d], 4, 4) is None for d in slow)
     assert matrix_files(fast, ["a", "b"], 4, 4).tolist() == [expected] * 2
-    got = matrix_files(slow, ["c", "d", "e"], 4, 4)
-    assert got[:2].tolist() == [expected] * 2 and got[2, 1, 3] == 0.1
+    got = matrix_files(slow, ["c", "d"], 4, 4)
+    assert got.tolist() == [expected] * 2
+    with pytest.raises(SourceLayoutError, match="'0.1_0'"):
+        matrix_files([crlf.replace(b"0.1", b"0.1_0")], ["e"], 4, 4)

@@ -1,16 +1,32 @@
-"""Fast, strict parsing of the small whitespace-separated text files that PoseNet-era datasets ship.
+"""Fast, strict parsing of the small whitespace-separated text files that PoseNet-era datasets ship, and the one
+way every text reader opens its input.
 
 The hot path (thousands of tiny files) joins every file's bytes and hands them to Arrow once: lines, tokens
 per line and the float conversion are vectorised over all files; only when something is wrong does a slow,
 line-by-line pass in Python run to find the exact file, line and token to name in the error. Tabs and runs
-of spaces are equivalent, CRLF and CR line ends are accepted, and long exponents such as ``1.0e+000`` read."""
+of spaces are equivalent, CRLF and CR line ends are accepted, and long exponents such as ``1.0e+000`` read.
+Numbers follow ``core.numbers`` (one grammar, whole token, in both paths).
+
+Opening (``read_text``, ``read_all``, ``optional_file``): only a regular file is read; a FIFO, a device or a
+socket is refused by name (opened without blocking, checked with ``fstat`` before any read, so ``/dev/zero``
+or a FIFO nobody writes never hangs). Limits (``core.limits``) hold before the bytes are held: the file size
+by ``fstat`` (``text_bytes``, ``xml_bytes``), and the longest line (``line_bytes``) by a scan that hops from
+line end to line end (one ``rfind`` per ``line_bytes`` of text); files above ``_SCAN_FIRST`` are scanned in
+chunks before they are read, so a 2 GB file of one line is refused holding a few MiB.
+
+BOM rule, for every text reader in ``ingest/readers`` that goes through here or ``text_table``: a UTF-8 byte
+order mark at the very start of a file is dropped (Windows editors write one; it is unambiguous); anywhere
+else U+FEFF is an ordinary character, refused where a number or a name is expected.
+"""
 
 from __future__ import annotations
 
+import errno
 import itertools
 import math
 import os
 import re
+import stat
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -18,11 +34,134 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from lsi_tools.core import numbers
 from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.limits import limit, refusal
 
+BOM = b"\xef\xbb\xbf"
 _CHUNK = 1 << 16
+_SCAN_CHUNK = 16 << 20
+_SCAN_FIRST = 64 << 20   # larger files get their lines scanned in chunks before the whole file is read
 _NEWLINE = re.compile(r"\r\n|\r|\n")
 _NEWLINE_B = re.compile(rb"\r\n|\r")
+_KINDS = ((stat.S_ISDIR, "a folder (directory)"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def strip_bom(data: bytes) -> bytes:
+    """``data`` without a UTF-8 byte order mark at its start (the BOM rule of the module docstring)."""
+    return data[3:] if data.startswith(BOM) else data
+
+
+def _not_regular(mode: int) -> str:
+    return next((name for test, name in _KINDS if test(mode)), "not a regular file")
+
+
+def _open_error(p: str | Path, e: OSError) -> str:
+    if e.errno == errno.ENOENT:
+        return "a dangling link" if os.path.islink(p) else "no such file"
+    if e.errno == errno.ELOOP:
+        return "a link loop"
+    return e.strerror or str(e)
+
+
+def _open_regular(p: str | Path, what: str) -> tuple[int, int]:
+    """(fd, size) of a regular file; anything else refused before a byte is read. O_NONBLOCK: opening a FIFO
+    with no writer would otherwise wait forever (it has no effect on regular files)."""
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_BINARY", 0) | getattr(os, "O_NONBLOCK", 0))
+    except OSError as e:
+        raise SourceLayoutError(p, None, what, _open_error(p, e)) from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):
+        os.close(fd)
+        raise SourceLayoutError(p, None, f"{what} (a regular file)", _not_regular(st.st_mode))
+    return fd, st.st_size
+
+
+def _read_fd(fd: int, size: int) -> bytes:
+    data = os.read(fd, max(size, _CHUNK))
+    if len(data) >= _CHUNK:  # a large file, or one that grew: read the rest
+        parts = [data]
+        while chunk := os.read(fd, max(size - len(data), _CHUNK)):
+            parts.append(chunk)
+        data = b"".join(parts)
+    return data
+
+
+def _long_line(buf: bytes, start: int, cap: int) -> tuple[int | None, int]:
+    """(offset in ``buf`` of the start of the first line longer than ``cap`` bytes that ends inside ``buf``
+    or None, start of the line still open at the end of ``buf``). ``start`` may be negative: the open line
+    began before ``buf``. One rfind per ``cap`` bytes: a line of at most ``cap`` bytes ends within ``cap + 1``
+    bytes of its start."""
+    while start + cap + 1 <= len(buf):
+        lo, hi = max(start, 0), start + cap + 1
+        k = buf.rfind(b"\n", lo, hi)
+        if k < 0:
+            k = buf.rfind(b"\r", lo, hi)  # old Mac line ends
+            if k < 0:
+                return start, start
+        start = k + 1
+    return None, start
+
+
+def _line_at(fd: int | None, data: bytes | None, offset: int) -> int:
+    """1-based line number of the byte at ``offset`` (counted in chunks when the file is not held)."""
+    if data is not None:
+        return data.count(b"\n", 0, offset) + 1
+    n, pos = 1, 0
+    os.lseek(fd, 0, os.SEEK_SET)  # type: ignore[arg-type]
+    while pos < offset and (chunk := os.read(fd, min(_SCAN_CHUNK, offset - pos))):  # type: ignore[arg-type]
+        n += chunk.count(b"\n")
+        pos += len(chunk)
+    return n
+
+
+def _check_lines(p: str | Path, fd: int | None, data: bytes | None, what: str, cap: int) -> None:
+    """Refuse the first line longer than ``cap`` bytes (limit ``line_bytes``), in ``data`` or streamed from
+    ``fd`` in chunks (the file is never held)."""
+    base, start, bad = 0, 0, None
+    if data is not None:
+        bad, start = _long_line(data, 0, cap)
+        size = len(data)
+    else:
+        while bad is None and (chunk := os.read(fd, _SCAN_CHUNK)):  # type: ignore[arg-type]
+            bad, start = _long_line(chunk, start, cap)
+            bad = None if bad is None else base + bad
+            start -= len(chunk)
+            base += len(chunk)
+        size, start = base, base + start
+    if bad is None and size - start > cap:
+        bad = start
+    if bad is not None:
+        raise SourceLayoutError(p, _line_at(fd, data, bad), f"{what} with lines of at most {cap:,} bytes",
+                                refusal("line_bytes", "a longer line"))
+
+
+def _read_checked(path: str | Path, what: str, size_limit: str, size_cap: int, line_cap: int | None) -> bytes:
+    fd, size = _open_regular(path, what)
+    try:
+        if size > size_cap:
+            raise SourceLayoutError(path, None, f"{what} of at most {size_cap:,} bytes",
+                                    refusal(size_limit, f"{size:,} bytes"))
+        if line_cap is not None and size > _SCAN_FIRST:
+            _check_lines(path, fd, None, what, line_cap)
+            os.lseek(fd, 0, os.SEEK_SET)
+        data = _read_fd(fd, size)
+        if len(data) > size_cap:  # it grew while read
+            raise SourceLayoutError(path, None, f"{what} of at most {size_cap:,} bytes",
+                                    refusal(size_limit, f"{len(data):,} bytes"))
+        if line_cap is not None and size <= _SCAN_FIRST:
+            _check_lines(path, None, data, what, line_cap)
+    finally:
+        os.close(fd)
+    return data
+
+
+def read_text(path: str | Path, what: str, size_limit: str = "text_bytes", lines: bool = True) -> bytes:
+    """The bytes of one text source file, after the checks of the module docstring: a regular file, at most
+    limit ``size_limit`` bytes, and (``lines``) no line over limit ``line_bytes``."""
+    return _read_checked(path, what, size_limit, limit(size_limit), limit("line_bytes") if lines else None)
 
 
 def optional_file(path: str | Path) -> bool:
@@ -30,46 +169,25 @@ def optional_file(path: str | Path) -> bool:
     at ``path``; anything else there (a folder, a dangling or looping link, a FIFO) is refused, not taken as
     "absent": a release whose optional file became a folder is broken, and silently skipping it loses data."""
     p = Path(path)
-    if p.is_file():
-        return True
     if not os.path.lexists(p):
         return False
-    if p.is_symlink() and not p.exists():
-        try:
-            p.stat()
-            found = "a dangling link"
-        except OSError as e:
-            found = "a link loop" if e.errno == 40 else "a dangling link"
-    else:
-        found = "a folder" if p.is_dir() else "not a regular file"
-    raise SourceLayoutError(p, None, "a readable file (or nothing there: the file is optional)", found)
+    try:
+        mode = os.stat(p).st_mode
+    except OSError as e:
+        raise SourceLayoutError(p, None, "a readable file (or nothing there: the file is optional)",
+                                _open_error(p, e)) from None
+    if not stat.S_ISREG(mode):
+        raise SourceLayoutError(p, None, "a readable file, regular (or nothing there: the file is optional)",
+                                _not_regular(mode))
+    return True
 
 
-def read_all(paths: Sequence[str | Path]) -> list[bytes]:
-    """The bytes of every file, in order.
-
-    ``os.open``/``os.read`` skip the buffered file object that ``open()`` builds, which halves the cost
-    per file when there are tens of thousands of tiny files.
-    """
-    out = []
-    flags = os.O_RDONLY | getattr(os, "O_BINARY", 0)
-    for p in paths:
-        try:
-            fd = os.open(p, flags)
-            try:
-                data = os.read(fd, _CHUNK)
-                if len(data) == _CHUNK:  # a large file: read the rest
-                    parts = [data]
-                    while chunk := os.read(fd, _CHUNK):
-                        parts.append(chunk)
-                    data = b"".join(parts)
-            finally:
-                os.close(fd)
-        except OSError as e:  # a folder, a dangling link, no permission
-            found = "a dangling link" if os.path.islink(p) and not os.path.exists(p) else (e.strerror or str(e))
-            raise SourceLayoutError(p, None, "a readable file", found) from None
-        out.append(data)
-    return out
+def read_all(paths: Sequence[str | Path], what: str = "a readable file") -> list[bytes]:
+    """The bytes of every file, in order, each checked as ``read_text`` checks one (the limits looked up once:
+    there can be tens of thousands of tiny files). ``os.open``/``os.read`` skip the buffered file object that
+    ``open()`` builds, which halves the cost per file."""
+    size_cap, line_cap = limit("text_bytes"), limit("line_bytes")
+    return [_read_checked(p, what, "text_bytes", size_cap, line_cap) for p in paths]
 
 
 def decode_lines(path: str | Path, data: bytes) -> list[str]:
@@ -79,7 +197,7 @@ def decode_lines(path: str | Path, data: bytes) -> list[str]:
     Only LF, CRLF and CR end a line (``str.splitlines`` would also split at form feeds, U+2028 and other
     characters, so its line numbers would disagree with an editor's).
     """
-    bom = 3 if data.startswith(b"\xef\xbb\xbf") else 0
+    bom = 3 if data.startswith(BOM) else 0
     try:
         text = data[bom:].decode("utf-8")
     except UnicodeDecodeError as e:
@@ -93,13 +211,13 @@ def decode_lines(path: str | Path, data: bytes) -> list[str]:
 
 
 def parse_number(tok: str, path: str | Path, line: int, what: str) -> float:
-    """One finite float, or an error saying which field of which line is wrong."""
-    try:
-        v = float(tok)
-    except ValueError:
-        raise SourceLayoutError(path, line, f"a number for {what}", repr(tok)) from None
+    """One finite float of the ``core.numbers`` grammar, or an error saying which field of which line is wrong."""
+    if not numbers.is_float(tok):
+        finite = "finite " if numbers.non_finite_word(tok) else ""
+        raise SourceLayoutError(path, line, f"a {finite}number for {what}", repr(tok[:60]))
+    v = float(tok)
     if not math.isfinite(v):
-        raise SourceLayoutError(path, line, f"a finite number for {what}", repr(tok))
+        raise SourceLayoutError(path, line, f"a finite number for {what}", repr(tok[:60]))
     return v
 
 

@@ -7,7 +7,12 @@ tabs, spaces in paths). Lines that are empty or start with ``#`` are skipped. Co
 nanoseconds (digit by digit: epoch seconds in a float64 keep only about 0.2 us), ``x`` a column that is
 present but not read (no array is returned for it).
 
-Text is UTF-8, strictly: a byte that is not refuses the file at its line, in both paths. Integers and
+Text is UTF-8, strictly: a byte that is not refuses the file at its line, in both paths; a BOM at the start is
+dropped (the rule of ``readers.text``). Numbers follow ``core.numbers``, on the whole field, in both paths:
+ASCII digits, no underscores, scientific notation read exactly for timestamps (never cut); float columns
+also read 'nan'/'inf'/'infinity' as such, for the caller to refuse by the column's meaning at its line;
+the fast path only accepts what the line reader accepts, with the same values (pyarrow also reads 'inf',
+'0x10' as an int, ...: such a table goes to the line reader, which refuses it at its line). Integers and
 timestamps must fit int64 (nanoseconds: within about 292 years of 1970); one that does not is refused at
 its line, never wrapped.
 """
@@ -20,13 +25,18 @@ from pathlib import Path
 
 import numpy as np
 
+from lsi_tools.core import numbers
 from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.ingest.readers.text import strip_bom
 
 _COMMENT = re.compile(rb"(?m)^[ \t]*#[^\n]*")
 _RUN_WS = re.compile(rb"[ \t]+")
 _EDGE_WS = re.compile(rb"(?m)^ | (?=\r?$)")
-_INT64 = (-(1 << 63), (1 << 63) - 1)
-_MAX_WHOLE_S = 9_223_372_035  # whole seconds whose nanoseconds (plus a fraction) surely fit int64
+_MAX_WHOLE_S = numbers.MAX_WHOLE_S
+_BLANKS = " \t\v\f"
+_BLANK_RUN = re.compile(r"[ \t\v\f]+")
+_LINE_END = re.compile(r"\r\n|\r|\n")   # as bytes.splitlines (row_line): not str's \x1c, \x85, U+2028, ...
+_INT_FIELD = r"^[ \t]*[+-]?[0-9]+[ \t]*$"   # pyarrow's int64 also reads '0x10': checked when an 'x' is there
 _RANGE = "a value within the int64 range (timestamps: within about 292 years of 1970 in nanoseconds)"
 
 
@@ -43,7 +53,7 @@ def decode_utf8(path: Path, data: bytes) -> str:
 def row_line(data: bytes, row: int) -> int:
     """1-based line number of data row ``row`` (rows skip empty and '#' lines). Used only on errors."""
     seen = -1
-    for n, line in enumerate(data.splitlines(), 1):
+    for n, line in enumerate(strip_bom(data).splitlines(), 1):
         s = line.strip()
         if s and not s.startswith(b"#"):
             seen += 1
@@ -75,7 +85,8 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
         if "s" in kinds:  # a string field (a path) may hold spaces of its own: leave it to the line reader
             return None
         text = _EDGE_WS.sub(b"", _RUN_WS.sub(b" ", text))   # numbers only: any run of blanks is one separator
-    types = {"f": pa.float64(), "i": pa.int64(), "s": pa.string(), "t": pa.string()}
+    hex_like = "i" in kinds and (b"x" in text or b"X" in text)
+    types = {"f": pa.float64(), "i": pa.string() if hex_like else pa.int64(), "s": pa.string(), "t": pa.string()}
     names = [f"c{i}" for i in range(len(kinds))]
     read = [(n, k) for n, k in zip(names, kinds, strict=True) if k != "x"]
     try:
@@ -98,32 +109,32 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
             if ns is None:
                 return None
             cols.append(ns)
+        elif k == "i" and hex_like:
+            if not pc.all(pc.match_substring_regex(c, _INT_FIELD)).as_py():
+                return None
+            try:
+                cols.append(pc.cast(pc.utf8_trim(c, " \t"), pa.int64()).to_numpy())
+            except (pa.ArrowInvalid, pa.ArrowTypeError):
+                return None
         else:
-            cols.append(c.to_numpy())
+            cols.append(c.to_numpy())  # 'f': pyarrow's grammar is the line reader's (inf words included)
     return cols
-
-
-def _float(text: str) -> float:
-    """A float as the fast path reads one: Python's own float() also takes '1_0' (as 10), which no format means."""
-    if "_" in text:
-        raise ValueError(text)
-    return float(text)
 
 
 def _slow_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra_ok: bool) -> list[np.ndarray]:
     """Line-by-line reader: the reference behaviour, with the exact line of the first bad row."""
-    conv: dict[str, Callable[[str], object]] = {"f": _float, "i": _int64, "s": str, "r": str, "t": _seconds_to_ns,
-                                                "x": str}
+    conv: dict[str, Callable[[str], object]] = {"f": numbers.to_float_or_non_finite, "i": numbers.to_int, "s": str, "r": str,
+                                                "t": numbers.to_ns, "x": str}
     read = [j for j, k in enumerate(kinds) if k != "x"]
     rows: list[list[object]] = []
-    for n, raw in enumerate(decode_utf8(path, data).splitlines(), 1):
-        s = raw.strip()
+    for n, raw in enumerate(_LINE_END.split(decode_utf8(path, data)), 1):
+        s = raw.strip(_BLANKS)  # ASCII blanks only: a no-break or ideographic space is not a separator
         if not s or s.startswith("#"):
             continue
         if kinds.endswith("r"):
-            parts = s.split(None, len(kinds) - 1)
+            parts = _BLANK_RUN.split(s, len(kinds) - 1)
         else:
-            parts = [p.strip() for p in (s.split(",") if sep == "," else s.split())]
+            parts = [p.strip(_BLANKS) for p in (s.split(",") if sep == "," else _BLANK_RUN.split(s))]
         if len(parts) < len(kinds) or (len(parts) > len(kinds) and not extra_ok):
             raise SourceLayoutError(path, n, what, f"{len(parts)} fields: {s[:80]!r}")
         try:
@@ -149,34 +160,10 @@ def _overflows(fn: Callable[[str], object], text: str) -> bool:
     return False
 
 
-def _int64(text: str) -> int:
-    v = int(text)
-    if not _INT64[0] <= v <= _INT64[1]:
-        raise OverflowError(text)
-    return v
-
-
-def _seconds_to_ns(text: str) -> int:
-    """Decimal seconds -> integer nanoseconds, exactly (a float64 of epoch seconds keeps only ~0.2 us);
-    OverflowError when the nanoseconds do not fit int64 (checked before multiplying: '1e999999' is finite)."""
-    from decimal import ROUND_HALF_UP, Decimal, InvalidOperation
-
-    try:
-        d = Decimal(text.strip())
-    except InvalidOperation:
-        raise ValueError(text) from None
-    if not d.is_finite():
-        raise ValueError(text)
-    if abs(d) > _MAX_WHOLE_S + 1:
-        raise OverflowError(text)
-    ns = int((d * 1_000_000_000).to_integral_value(rounding=ROUND_HALF_UP))
-    if not _INT64[0] <= ns <= _INT64[1]:
-        raise OverflowError(text)
-    return ns
-
-
 def _decimal_seconds_to_ns(col: object) -> np.ndarray | None:
-    """Vectorised ``_seconds_to_ns`` for plain decimals ('123.456'); None if any value is another shape."""
+    """Vectorised ``numbers.to_ns`` for plain decimals ('123.456', '123.', '123'); None if any value is another
+    shape (a sign, an exponent, '.5': the line reader reads those exactly). Every character of both parts is
+    checked to be an ASCII digit: the fraction is read to 10 digits (the 10th rounds), the rest only checked."""
     import pyarrow as pa
     import pyarrow.compute as pc
 
@@ -187,13 +174,17 @@ def _decimal_seconds_to_ns(col: object) -> np.ndarray | None:
     if not pc.all(dotted).as_py():
         s = pc.if_else(dotted, s, pc.binary_join_element_wise(s, ".", ""))
     parts = pc.split_pattern(s, ".", max_splits=1)
-    try:  # a cast refuses anything but digits ('1e9', '', 'nan'): the line-by-line reader takes over
-        whole = pc.cast(pc.list_element(parts, 0), pa.int64()).to_numpy()
-        frac = pc.utf8_slice_codeunits(pc.utf8_rpad(pc.list_element(parts, 1), 10, "0"), 0, 10)
+    whole_s, frac_s = pc.list_element(parts, 0), pc.list_element(parts, 1)
+    frac_ok = pc.or_(pc.equal(pc.utf8_length(frac_s), 0), pc.ascii_is_decimal(frac_s))
+    if not (pc.all(pc.ascii_is_decimal(whole_s)).as_py() and pc.all(frac_ok).as_py()):
+        return None  # '1e9', '', '1.0e+02', '100.5JUNK', a Unicode digit: the line reader decides
+    try:
+        whole = pc.cast(whole_s, pa.int64()).to_numpy()
+        frac = pc.utf8_slice_codeunits(pc.utf8_rpad(frac_s, 10, "0"), 0, 10)
         tenth_ns = pc.cast(frac, pa.int64()).to_numpy()   # 10 digits: round the 10th like Decimal does
     except (pa.ArrowInvalid, pa.ArrowTypeError):
-        return None
-    if (tenth_ns < 0).any() or (whole > _MAX_WHOLE_S).any():  # '1.+5': a sign after the point; too late
+        return None  # more than 18 whole digits
+    if (whole > _MAX_WHOLE_S).any():  # too late for int64 ns: the line reader names the line
         return None
     return whole * 1_000_000_000 + (tenth_ns + 5) // 10
 
@@ -201,6 +192,7 @@ def _decimal_seconds_to_ns(col: object) -> np.ndarray | None:
 def read_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra: int = 0) -> list[np.ndarray]:
     """The columns of a text table whose kind is not ``x``, from the first ``len(kinds)``; ``extra`` optional
     trailing columns are ignored (the fast path is only tried for the exact width, then for each extra width)."""
+    data = strip_bom(data)
     if not data.isascii():
         decode_utf8(path, data)  # both paths refuse the same bytes (the fast one would skip '#' lines unread)
     if (nul := data.find(b"\x00")) >= 0:  # a NUL is never text: a corrupt file, or a name no folder can hold
@@ -221,7 +213,7 @@ def read_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra: 
 def header_fields(path: Path, data: bytes, sep: str) -> tuple[list[str], int, bytes]:
     """The column names on a table's first line that is neither empty nor a '#' comment, its line number, and
     the data with that line turned into a comment (so ``read_table`` and ``row_line`` see data rows only)."""
-    start = 0
+    start, data = 0, strip_bom(data)
     for n, line in enumerate(data.splitlines(keepends=True), 1):
         s = line.strip()
         if s and not s.startswith(b"#"):
