@@ -9,11 +9,22 @@
   ellipsoidal height on WGS84 (EPSG:4979), so the vertical datum is the ellipsoid.
 
 Geographic CRSs (degrees) cannot be the target of a similarity and are refused by the readers.
+
+A CRS comes from a source file, so it may name no file: it is either ``EPSG:<code>`` or a PROJ string of
+``+key=value`` / ``+flag`` terms whose keys are in ``PROJ_KEYS`` and whose values are numbers (lists) or plain
+names (``checked_crs``). That refuses ``+nadgrids=/etc/passwd``, ``+geoidgrids=``, ``+init=`` (which reads a
+file), ``+proj=pipeline`` and its steps, and any '@', '/', '~' or '\\' in a value: PROJ would open such
+files (or fetch them). Datums PROJ expands to its own bundled grids (``+datum=NAD27``) stay allowed: PROJ looks
+those up in its own data folder only. pyproj's CRSError/ProjError becomes an LsiError.
+
+``MAX_COORD_M``, ``MAX_HEIGHT_M`` and ``MAX_ANGLE_RAD`` bound the numbers a geo-reference gives (see there).
 """
 
 from __future__ import annotations
 
 import functools
+import math
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,6 +34,58 @@ from lsi_tools.core.errors import LsiError
 from lsi_tools.core.geometry import Sim3, matrix_to_quat, quat_multiply
 
 WGS84_2D, WGS84_3D = 4326, 4979
+# Physically sensible ranges for a geo-reference's numbers, refused at their element beyond: a coordinate or frame
+# offset in a projected or geocentric CRS (Earth's radius is 6.4e6 m, UTM northings stay below 1e7 m); a height or
+# vertical offset (the deepest mine and the highest flight are within 1e5 m); a rotation angle in radians.
+MAX_COORD_M = 5e7
+MAX_HEIGHT_M = 1e5
+MAX_ANGLE_RAD = 2 * math.pi
+# PROJ parameters a CRS from a source file may use: projections and their numeric parameters, ellipsoid and
+# datum names, units, axis order. Nothing that names a file, a grid, an init file or a pipeline.
+PROJ_KEYS = frozenset({
+    "proj", "zone", "south", "north", "ellps", "datum", "a", "b", "rf", "f", "es", "e", "R", "R_A",
+    "lat_0", "lon_0", "lat_1", "lat_2", "lat_ts", "lonc", "alpha", "gamma", "k", "k_0", "x_0", "y_0", "h",
+    "units", "vunits", "to_meter", "towgs84", "pm", "axis", "no_defs", "wktext", "type", "over", "no_uoff",
+    "no_rot", "czech", "approx", "algo", "variant"})
+_PROJ_TERM = re.compile(r"\+([A-Za-z_][A-Za-z0-9_]*)(?:=([A-Za-z0-9_.,+-]+))?")
+_PLAIN_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+_NUMBERS = re.compile(r"[+-]?[0-9.eE+-]+(?:,[+-]?[0-9.eE+-]+)*")
+_EPSG = re.compile(r"EPSG:[0-9]{1,6}", re.IGNORECASE)
+
+
+def out_of_range(values: np.ndarray, kind: str = "projected") -> int | None:
+    """Index of the first (E, N, h) / (X, Y, Z) row beyond the sensible ranges above (a projected CRS's height
+    within MAX_HEIGHT_M, everything else within MAX_COORD_M), or None."""
+    v = np.atleast_2d(np.asarray(values, float))
+    cap = np.full(v.shape[1], MAX_COORD_M)
+    if kind != "geocentric" and v.shape[1] == 3:
+        cap[2] = MAX_HEIGHT_M
+    bad = np.flatnonzero(~(np.abs(v) <= cap).all(axis=1))
+    return int(bad[0]) if len(bad) else None
+
+
+def checked_crs(crs: str) -> str:
+    """``crs`` when it is ``EPSG:<code>`` or a PROJ string of allowed terms (module docstring), else LsiError
+    saying which term is refused. Checked before pyproj sees it: pyproj would open the files it names."""
+    if not isinstance(crs, str) or not crs.strip():
+        raise LsiError("not a usable CRS: expected 'EPSG:<code>' or a PROJ string, found an empty one")
+    text = crs.strip()
+    if _EPSG.fullmatch(text):
+        return crs
+    if len(text) > 1000 or not text.startswith("+"):
+        raise LsiError(f"not a usable CRS {text[:60]!r}: expected 'EPSG:<code>' or a PROJ string '+proj=...'")
+    for term in text.split():
+        m = _PROJ_TERM.fullmatch(term)
+        key, value = (m.group(1), m.group(2)) if m else (None, None)
+        if m is None or key not in PROJ_KEYS:
+            raise LsiError(f"not a usable CRS {text[:60]!r}: the term {term[:40]!r} is not allowed (a CRS from a "
+                           "source file may use only plain projection parameters: no grid, file, init or pipeline)")
+        if value is not None and not (_PLAIN_NAME.fullmatch(value) or _NUMBERS.fullmatch(value)):
+            raise LsiError(f"not a usable CRS {text[:60]!r}: {term[:40]!r} is neither a number nor a plain name")
+        if key == "proj" and value in ("pipeline", "pop", "push", "hgridshift", "vgridshift", "xyzgridshift",
+                                       "deformation", "gridshift", "tinshift"):
+            raise LsiError(f"not a usable CRS {text[:60]!r}: +proj={value} reads grids or chains steps")
+    return crs
 
 
 @dataclass(frozen=True)
@@ -95,23 +158,28 @@ def crs_kind(crs: str) -> str:
 
 def _crs(crs: str) -> Any:
     from pyproj import CRS
-    from pyproj.exceptions import CRSError
+    from pyproj.exceptions import CRSError, ProjError
 
+    checked_crs(crs)
     try:
         return CRS.from_user_input(crs)
-    except CRSError as e:
-        raise LsiError(f"not a usable CRS {crs!r}: {e}") from None
+    except (CRSError, ProjError) as e:
+        raise LsiError(f"not a usable CRS {crs[:80]!r}: {str(e)[:200]}") from None
 
 
 @functools.lru_cache(maxsize=16)
 def _transformer(crs: str, epsg: int = WGS84_2D, to_crs: bool = False) -> Any:
     """Building a pyproj Transformer costs ~10 ms; a release converts hundreds of scans with one CRS."""
     from pyproj import CRS, Transformer
+    from pyproj.exceptions import CRSError, ProjError
 
     src, wgs = _crs(crs), CRS.from_epsg(epsg)
-    if to_crs:
-        return Transformer.from_crs(wgs, src, always_xy=True)
-    return Transformer.from_crs(src, wgs, always_xy=True)
+    try:
+        if to_crs:
+            return Transformer.from_crs(wgs, src, always_xy=True)
+        return Transformer.from_crs(src, wgs, always_xy=True)
+    except (CRSError, ProjError) as e:
+        raise LsiError(f"not a usable CRS {crs[:80]!r}: {str(e)[:200]}") from None
 
 
 def crs_to_lonlat(crs: str, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

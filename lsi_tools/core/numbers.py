@@ -50,6 +50,13 @@ def all_floats(tokens: Sequence[bytes]) -> bool:
     return _ALL_FLOATS_B.fullmatch(b"\x00".join(tokens) + b"\x00") is not None if tokens else True
 
 
+def maybe_extra(text: str | bytes) -> bool:
+    """Whether ``text`` may hold a token that Python's (and numpy's) float reads but the grammar refuses, other
+    than the inf/nan words (which a finiteness check catches): a '_' or any non-ASCII character. A fast path
+    that converts with numpy hands such text to its slow path, which checks every token."""
+    return not text.isascii() or ("_" in text if isinstance(text, str) else b"_" in text)
+
+
 def to_float(tok: str, finite: bool = True) -> float:
     """A finite float of the grammar; ValueError otherwise. ``finite=False`` (text-table columns, whose readers
     refuse NaN and infinity by the column's meaning, at its line) also reads the words 'nan', 'inf' and

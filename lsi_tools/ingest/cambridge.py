@@ -36,7 +36,7 @@ from lsi_tools.core.geometry import quat_canonical, quat_conjugate
 from lsi_tools.ingest.base import FrameChunk, option, scene_dirs
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, image_sizes, sha256_file, unit_quaternions
 from lsi_tools.ingest.readers.nvm import read_nvm_cameras
-from lsi_tools.ingest.readers.text import decode_lines, optional_file, parse_number
+from lsi_tools.ingest.readers.text import decode_lines, optional_file, parse_number, read_text, split_fields
 
 SCENES = ("GreatCourt", "KingsCollege", "OldHospital", "ShopFacade", "StMarysChurch", "Street")
 SPLIT_FILES = {"train": "dataset_train.txt", "test": "dataset_test.txt"}
@@ -66,7 +66,7 @@ class PoseList:
 
 def read_pose_list(path: Path, scene: SourceRoot) -> PoseList:
     """Parse a Cambridge dataset_*.txt strictly: header, 8 fields a line, finite numbers, names inside."""
-    lines = decode_lines(path, path.read_bytes())
+    lines = decode_lines(path, read_text(path, "the scene's pose list"))
     for k, expected in enumerate(HEADER):
         found = lines[k].strip() if k < len(lines) else "end of file"
         if " ".join(found.split()) != expected:
@@ -75,7 +75,7 @@ def read_pose_list(path: Path, scene: SourceRoot) -> PoseList:
         raise SourceLayoutError(path, 3, "a blank third header line", repr(lines[2].strip()))
     names, nums, linenos = [], [], []
     for n, line in enumerate(lines[3:], start=4):
-        toks = line.split()
+        toks = split_fields(line)
         if not toks:
             continue
         if len(toks) != 8:
@@ -113,8 +113,7 @@ class Cambridge:
         lists = []
         for split, fname in SPLIT_FILES.items():
             path = sroot.root / fname
-            if not path.is_file():
-                raise SourceLayoutError(path, None, "the scene's pose list", "no such file")
+            read_text(path, "the scene's pose list", lines=False)  # regular, within the size limit, before hashing
             self._state["files"][f"{scene}/{fname}"] = sha256_file(path)
             lists.append((split, read_pose_list(path, sroot)))
         where = [(pl.path, n) for _, pl in lists for n in pl.lines]

@@ -38,7 +38,7 @@ from lsi_tools.ingest.readers.navvis_xml import (
     read_poses,
     read_split_list,
 )
-from lsi_tools.ingest.readers.text import optional_file
+from lsi_tools.ingest.readers.text import optional_file, read_text
 
 RIGID_TOL_M = 1e-3
 RIGID_TOL_DEG = 0.01
@@ -87,10 +87,8 @@ class NavvisIndoor:
     def frames(self) -> Iterator[FrameChunk]:
         src = Path(self.src)
         geo_path = src / "geo-reference.xml"
-        if not geo_path.is_file():
-            raise SourceLayoutError(geo_path, None, "the release's geo-reference.xml", "no such file")
-        geo_bytes = geo_path.read_bytes()
-        geo = read_georeference(geo_path)
+        geo_bytes = read_text(geo_path, "the release's geo-reference.xml", "xml_bytes", lines=False)
+        geo = read_georeference(geo_path, geo_bytes)
         files = {"geo-reference.xml": sha256_bytes(geo_bytes)}
         scans = self._scan_files()
         for scan, _ in scans:
@@ -116,7 +114,7 @@ class NavvisIndoor:
                            has_split=splits is not None, renormalised={},
                            georef_renormalised=[s for s, _ in scans if s in geo.renormalised])
         for scan, path in scans:
-            data = path.read_bytes()
+            data = read_text(path, "a NavVis poses XML file", "xml_bytes", lines=False)
             files[f"poses/{path.name}"] = sha256_bytes(data)
             yield self._scan_chunk(src, scan, path, data, geo.scans[scan], georef, splits)
 

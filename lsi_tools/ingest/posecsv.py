@@ -29,10 +29,11 @@ from lsi_tools.ingest.kit import (
     base_manifest,
     find_images,
     refuse_non_finite,
-    sha256_file,
+    sha256_bytes,
     single_camera_columns,
     unit_quaternions,
 )
+from lsi_tools.ingest.readers.text import read_text
 from lsi_tools.ingest.readers.text_table import header_fields, read_table, row_line
 
 QUAT = ("qw", "qx", "qy", "qz")
@@ -52,9 +53,8 @@ class PoseCsv:
 
     def frames(self) -> Iterator[FrameChunk]:
         path = Path(self.src)
-        if not path.is_file():
-            raise SourceLayoutError(path, None, "a CSV file of image poses", "no such file")
-        names, hline, data = header_fields(path, path.read_bytes(), ",")
+        raw = read_text(path, "a CSV file of image poses")
+        names, hline, data = header_fields(path, raw, ",")
         pos = CENTRE if set(CENTRE) <= set(names) else TRANSLATION
         need = ("image", *QUAT, *pos)
         missing = [c for c in need if c not in names]
@@ -76,7 +76,7 @@ class PoseCsv:
             t = t if pos == CENTRE else t_inv
         # (the translation of world_from_cam is the camera centre: nothing to do for world_from_cam)
         images = find_images(path.parent, cols["image"], locate)
-        self._state.update(files={path.name: sha256_file(path)}, missing=images.missing, n=len(images.rel))
+        self._state.update(files={path.name: sha256_bytes(raw)}, missing=images.missing, n=len(images.rel))
         columns = single_camera_columns("csv", self.scene, images, q, t, camera=cols.get("camera"),
                                         sequence=cols.get("sequence"))
         if "split" in cols:

@@ -41,12 +41,12 @@ from lsi_tools.core.errors import SourceLayoutError, UsageError
 from lsi_tools.core.geometry import compose, invert, matrix_to_quat, orthonormalize
 from lsi_tools.ingest.base import FrameChunk, option, scene_dirs
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, sha256_file
-from lsi_tools.ingest.readers.text import decode_lines, matrix_files, read_all
+from lsi_tools.ingest.readers.text import decode_lines, matrix_files, read_all, read_text
 
 SCENES = ("chess", "fire", "heads", "office", "pumpkin", "redkitchen", "stairs")
 SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt"}
 SEQ_RE = re.compile(r"seq-(\d{2})\Z")
-SPLIT_LINE_RE = re.compile(r"sequence(\d+)\Z")
+SPLIT_LINE_RE = re.compile(r"sequence([0-9]{1,6})\Z")  # ASCII digits (\d takes any script's), int()-safe
 POSE_SUFFIX = ".pose.txt"
 COLOUR_SUFFIX = ".color.png"
 WIDTH, HEIGHT = 640, 480
@@ -112,7 +112,7 @@ def positive_focal(text: str) -> float:
 def read_split_file(path: Path) -> list[tuple[str, int]]:
     """[(seq-XX, line)] of a TrainSplit/TestSplit file; blank lines are skipped."""
     out = []
-    for n, line in enumerate(decode_lines(path, path.read_bytes()), start=1):
+    for n, line in enumerate(decode_lines(path, read_text(path, "the scene's split file")), start=1):
         s = line.strip()
         if not s:
             continue
@@ -169,8 +169,7 @@ class SevenScenes:
         out: dict[str, str] = {}
         for split, fname in SPLIT_FILES.items():
             path = sdir / fname
-            if not path.is_file():
-                raise SourceLayoutError(path, None, "the scene's split file", "no such file")
+            read_text(path, "the scene's split file", lines=False)  # regular, within the size limit, before hashing
             self._state["files"][str(path.relative_to(Path(self.src)))] = sha256_file(path)
             for seq, n in read_split_file(path):
                 if seq not in seqs:

@@ -193,7 +193,7 @@ CASES = [
     # a huge but finite centre: refused at its pose (and the georef file), not as two lines about "converted frames"
     ("NavVis poses XML", sub(b"<x>2.0</x>", b"<x>1e308</x>"), (), 1,
      ["_poses.xml:pose[4]/translation", "places on the globe", "lat inf"]),
-    ("georef yaml", sub(b"690000.0", b"1.0e+308"), (), 1, ["georef.yaml", "places every camera on the globe"]),
+    ("georef yaml", sub(b"690000.0", b"1.0e+308"), (), 1, ["georef.yaml:", "(E, N, h) / (X, Y, Z) within"]),
     ("kapture trajectory", sub(b"1000000, rig", b"1000000, r\x00ig"), (), 1,
      ["trajectories.txt:4", "without NUL bytes", "offset"]),
     ("PNG header (validate)", cut(23), (), 1, ["frame00001.png", "23 bytes"]),

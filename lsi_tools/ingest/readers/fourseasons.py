@@ -23,7 +23,7 @@ import numpy as np
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import matrix_to_quat, orthonormalize
 from lsi_tools.ingest.kit import unit_quaternions
-from lsi_tools.ingest.readers.text import decode_lines, parse_number
+from lsi_tools.ingest.readers.text import decode_lines, parse_number, read_text, split_fields
 from lsi_tools.ingest.readers.text_table import read_table
 
 QUAT_TOL = 1e-3
@@ -54,13 +54,11 @@ class Timed:
 
 
 def _need(path: Path) -> bytes:
-    if not path.is_file():
-        raise SourceLayoutError(path, None, f"the 4Seasons file {path.name}", "no such file")
-    return path.read_bytes()
+    return read_text(path, f"the 4Seasons file {path.name}")
 
 
 def read_pinhole(path: Path) -> Pinhole:
-    lines = [ln.split() for ln in decode_lines(path, _need(path))]
+    lines = [split_fields(ln) for ln in decode_lines(path, _need(path))]
     lines += [[]] * (4 - len(lines))
     head = lines[0]
     if len(head) != 9 or head[0] != "Pinhole":
@@ -74,7 +72,7 @@ def read_pinhole(path: Path) -> Pinhole:
     sizes = []
     for k in (1, 3):
         tok = lines[k]
-        if len(tok) != 2 or not all(t.isdigit() and int(t) > 0 for t in tok):
+        if len(tok) != 2 or not all(t.isascii() and t.isdigit() and len(t) <= 9 and int(t) > 0 for t in tok):
             raise SourceLayoutError(path, k + 1, "the image size 'W H'", repr(" ".join(tok)))
         sizes.append((int(tok[0]), int(tok[1])))
     if lines[2] != ["crop"] or sizes[0] != sizes[1]:
@@ -85,7 +83,7 @@ def read_pinhole(path: Path) -> Pinhole:
 
 def read_stereo(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """cam1_from_cam0 as (q w, x, y, z; t)."""
-    lines = [(n, ln.split()) for n, ln in enumerate(decode_lines(path, _need(path)), 1) if ln.strip()]
+    lines = [(n, split_fields(ln)) for n, ln in enumerate(decode_lines(path, _need(path)), 1) if ln.strip()]
     if len(lines) != 4 or any(len(t) != 4 for _, t in lines):
         raise SourceLayoutError(path, lines[0][0] if lines else None, "a 4x4 matrix (4 lines of 4 numbers)",
                                 f"{len(lines)} non-empty lines")
@@ -122,7 +120,7 @@ def read_transformations(path: Path) -> tuple[dict[str, tuple[np.ndarray, np.nda
             continue
         if name is None:
             raise SourceLayoutError(path, n, "a '# NAME: ...' line before the values", repr(s[:60]))
-        vals = [parse_number(v.strip(), path, n, name[0]) for v in s.split(",")]
+        vals = [parse_number(v.strip(" \t"), path, n, name[0]) for v in s.split(",")]
         if name[0] == "GNSS scale":
             if len(vals) != 1 or not vals[0] > 0:
                 raise SourceLayoutError(path, n, "one positive GNSS scale", s[:60])

@@ -16,6 +16,7 @@ import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.ingest.readers.rig_kapture import read_kapture_records
+from lsi_tools.ingest.readers.text import read_text
 from lsi_tools.ingest.readers.text_table import read_table, row_line
 
 
@@ -35,7 +36,7 @@ class ImageList:
 
     def line_of(self, i: int) -> tuple[Path, int]:
         path = self.files[int(self.file_index[i])]
-        return path, row_line(path.read_bytes(), int(self.row[i]))
+        return path, row_line(read_text(path, "an image list file"), int(self.row[i]))
 
 
 def read_image_list(path: Path) -> ImageList:
@@ -46,14 +47,12 @@ def read_image_list(path: Path) -> ImageList:
         if not files:
             raise SourceLayoutError(path, None, "an image list file or a folder with cam*/data.csv", "neither")
         return _read_euroc_lists(path, tuple(files))
-    if not path.is_file():
-        raise SourceLayoutError(path, None, "an image list file", "no such file")
-    if path.name == "records_camera.txt":  # kapture: timestamps in us, paths under records_data/
+    if path.name == "records_camera.txt":  # (read, with its own checks, by the kapture reader)  # kapture: timestamps in us, paths under records_data/
         t, cam, rel, root = read_kapture_records(path)
         return ImageList(t, cam, rel, root, (path,), np.zeros(len(t), np.int32), np.arange(len(t)))
     if path.name == "data.csv":
         return _read_euroc_lists(path.parent.parent, (path,))
-    data = path.read_bytes()
+    data = read_text(path, "an image list file")
     t, cam, rel = read_table(path, data, "tsr", " ", "'timestamp_s camera_id path'")
     n = len(t)
     return ImageList(t, cam, rel, path.parent, (path,), np.zeros(n, np.int32), np.arange(n))
@@ -62,7 +61,7 @@ def read_image_list(path: Path) -> ImageList:
 def _read_euroc_lists(root: Path, files: tuple[Path, ...]) -> ImageList:
     ts, cams, rels, fidx, rows = [], [], [], [], []
     for k, f in enumerate(files):
-        ns, name = read_table(f, f.read_bytes(), "is", ",", "'t_ns,filename' (EuRoC data.csv)")
+        ns, name = read_table(f, read_text(f, "an EuRoC data.csv"), "is", ",", "'t_ns,filename' (EuRoC data.csv)")
         cam = f.parent.name
         ts.append(ns)
         cams.append(np.full(len(ns), cam, dtype=object))

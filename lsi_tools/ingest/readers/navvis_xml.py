@@ -24,9 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from lsi_tools.core import numbers
+from lsi_tools.core.geo import MAX_ANGLE_RAD, MAX_COORD_M, MAX_HEIGHT_M, out_of_range
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.ingest.kit import unit_quaternions
-from lsi_tools.ingest.readers.text import decode_lines
+from lsi_tools.ingest.readers.text import decode_lines, read_text
 
 POSE_TAGS = ["pose", "id", "translation", "x", "y", "z", "rotation", "w", "x", "y", "z"]
 POSE_PATHS = ["", "id", "translation", "translation/x", "translation/y", "translation/z", "rotation",
@@ -56,6 +58,7 @@ _ENCODING_RE = re.compile(rb"(?:\xef\xbb\xbf)?\s*<\?xml[^>]*?encoding\s*=\s*[\"'
 _NOT_XML_CHAR_RE = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f]")
 _LT_PER_POSE = 22  # '<' characters in one <pose> block of the fixed shape
 SCAN_RE = re.compile(r"^\d{4}-\d{2}-\d{2}_\d{2}\.\d{2}\.\d{2}$")
+_XML_BLANKS = " \t\r\n"
 NORM_REFUSE = 1e-5  # |norm - 1| beyond this is not rounding but a wrong rotation
 NORM_COUNT = 1e-6   # |norm - 1| beyond this is renormalised and counted (reported)
 
@@ -94,13 +97,13 @@ def _parse(path: Path, data: bytes) -> ET.Element:
 
 
 def _float(path: Path, where: str, text: str | None) -> float:
+    """The number an element holds (``core.numbers``: ASCII digits, no '_', finite; XML blanks around it)."""
+    tok = (text or "").strip(_XML_BLANKS)
     try:
-        v = float(text)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise SourceLayoutError(path, where, "a number", repr(text)) from None
-    if not np.isfinite(v):
-        raise SourceLayoutError(path, where, "a finite number", repr(text.strip() if text else text))
-    return v
+        return numbers.to_float(tok)
+    except ValueError:
+        finite = "finite " if numbers.non_finite_word(tok) or numbers.is_float(tok) else ""
+        raise SourceLayoutError(path, where, f"a {finite}number", repr(tok[:60])) from None
 
 
 def _locate_pose_error(path: Path, root: ET.Element) -> None:
@@ -126,8 +129,8 @@ def _fast_poses(data: bytes) -> tuple[list[str], np.ndarray, np.ndarray] | None:
         return None
     body = data[start + 7:end]
     fields = _POSE_RE.findall(body)
-    if (not fields or body.count(b"<") != _LT_PER_POSE * len(fields) or b"&" in body or not body.isascii()
-            or _NOT_XML_CHAR_RE.search(body)):
+    if (not fields or body.count(b"<") != _LT_PER_POSE * len(fields) or b"&" in body or numbers.maybe_extra(body)
+            or _NOT_XML_CHAR_RE.search(body)):  # maybe_extra: non-ASCII or '_', which numpy's float reads
         return None
     try:
         arr = np.array(fields, dtype=object)
@@ -140,7 +143,7 @@ def _fast_poses(data: bytes) -> tuple[list[str], np.ndarray, np.ndarray] | None:
 
 def read_poses(path: Path, data: bytes | None = None) -> ScanPoses:
     """One ``<scan>_poses.xml``: ids, scan_from_cam quaternions (normalised) and camera centres."""
-    data = path.read_bytes() if data is None else data
+    data = read_text(path, "a NavVis poses XML file", "xml_bytes", lines=False) if data is None else data
     fast = _fast_poses(data)
     if fast is not None:
         ids, values, raw = fast
@@ -156,11 +159,10 @@ def read_poses(path: Path, data: bytes | None = None) -> ScanPoses:
     if len(tags) != 11 * n or tags != POSE_TAGS * n:
         _locate_pose_error(path, root)
     texts = [e.text for e in elems]
-    try:
-        values = np.array([[float(v) for v in texts[k::11]] for k in NUMERIC], dtype=np.float64).T  # type: ignore[arg-type]
-    except (TypeError, ValueError):
+    nums = [(texts[k] or "").encode() for i in range(n) for k in (11 * i + j for j in NUMERIC)]
+    if not numbers.all_floats(nums):  # the grammar on every number at once; the walk names the first offender
         _locate_pose_error(path, root)
-        raise  # unreachable: the walk raises
+    values = np.array([[float(v) for v in texts[k::11]] for k in NUMERIC], dtype=np.float64).T  # type: ignore[arg-type]
     ids = [(texts[11 * i + 1] or "").strip() for i in range(n)]
     return _finish_poses(path, ids, values, lambda i, k: repr((texts[11 * i + NUMERIC[k]] or "").strip()))
 
@@ -207,12 +209,16 @@ def _pose_of(path: Path, elem: ET.Element, where: str) -> tuple[np.ndarray, np.n
                   for a in "xyz"])
     q = np.array([_float(path, f"{where}/pose/rotation/{a}", _child(path, ro, a, f"{where}/pose/rotation").text)
                   for a in "wxyz"])
+    if out_of_range(t, "offset") is not None:
+        raise SourceLayoutError(path, f"{where}/pose/translation", f"an offset within +-{MAX_COORD_M:g} m",
+                                " ".join(f"{v:g}" for v in t))
     units = unit_quaternions(q, lambda i: (path, f"{where}/pose/rotation"), refuse_above=NORM_REFUSE)
     return units.q[0], t, units.max_error
 
 
-def read_georeference(path: Path) -> GeoReference:
-    root = _parse(path, path.read_bytes())
+def read_georeference(path: Path, data: bytes | None = None) -> GeoReference:
+    data = read_text(path, "the release's geo-reference.xml", "xml_bytes", lines=False) if data is None else data
+    root = _parse(path, data)
     if root.tag != "bundle":
         raise SourceLayoutError(path, root.tag, "a <bundle> root element", f"<{root.tag}>")
     geo = _child(path, root, "georeference", "bundle")
@@ -222,6 +228,12 @@ def read_georeference(path: Path) -> GeoReference:
     angle = _float(path, "bundle/georeference/angle", _child(path, geo, "angle", "bundle/georeference").text)
     z_el = geo.find("z")
     z = 0.0 if z_el is None else _float(path, "bundle/georeference/z", z_el.text)
+    if not abs(angle) <= MAX_ANGLE_RAD:  # a finite but absurd value would pass every later check
+        raise SourceLayoutError(path, "bundle/georeference/angle", f"an angle in radians within +-{MAX_ANGLE_RAD:.6g}",
+                                repr(angle))
+    if not abs(z) <= MAX_HEIGHT_M:
+        raise SourceLayoutError(path, "bundle/georeference/z", f"a height offset within +-{MAX_HEIGHT_M:g} m",
+                                repr(z))
     scans: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     renormalised: list[str] = []
     for i, ds in enumerate(root.findall("dataset")):
@@ -242,7 +254,7 @@ def read_split_list(path: Path, scans: set[str]) -> dict[str, tuple[str, int]]:
     """Official list -> {image_id ('<scan>/<id>'): (path name, line number)}, for the scans being converted
     (lines of other scans are skipped: TUM-LSI is one scan of a larger release)."""
     out: dict[str, tuple[str, int]] = {}
-    for lineno, raw in enumerate(decode_lines(path, path.read_bytes()), start=1):
+    for lineno, raw in enumerate(decode_lines(path, read_text(path, "an official split list")), start=1):
         line = raw.strip()
         if not line:
             continue

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lsi_tools.core import numbers
 from lsi_tools.core.errors import SourceLayoutError
-from lsi_tools.ingest.readers.text import decode_lines, parse_number
+from lsi_tools.ingest.readers.text import decode_lines, parse_number, read_text, split_fields
 
 FIELDS = "11 fields 'FILE f qw qx qy qz Cx Cy Cz radial 0'"
 _NAMES = ("the focal length", "qw", "qx", "qy", "qz", "Cx", "Cy", "Cz", "the radial distortion", "the final 0")
@@ -48,10 +49,13 @@ def _next_count(path: Path, lines: list[str], k: int, what: str) -> tuple[int, i
         k += 1
     if k >= len(lines) or (what == "camera" and lines[k].lstrip().startswith("#")):
         return -1, k
-    tok = lines[k].split()
-    if len(tok) != 1 or not tok[0].isascii() or not tok[0].isdigit():  # int() reads other digits too
-        raise SourceLayoutError(path, k + 1, f"the {what} count (one integer)", repr(lines[k].strip()[:60]))
-    return int(tok[0]), k
+    tok = split_fields(lines[k])
+    try:  # core.numbers: ASCII digits only, and no int() of thousands of digits
+        if len(tok) != 1 or not tok[0].isdigit():
+            raise ValueError(tok)
+        return numbers.to_int(tok[0]), k
+    except (ValueError, OverflowError):
+        raise SourceLayoutError(path, k + 1, f"the {what} count (one integer)", repr(lines[k].strip()[:60])) from None
 
 
 def _parse_block(path: Path, lines: list[str], start: int, count: int) -> tuple[list[str], np.ndarray]:
@@ -59,12 +63,13 @@ def _parse_block(path: Path, lines: list[str], start: int, count: int) -> tuple[
     block = lines[start:start + count]
     if len(block) < count:
         raise SourceLayoutError(path, len(lines) + 1, f"{count} camera lines", f"{len(block)} before the end of file")
-    toks = [ln.split() for ln in block]
+    toks = [split_fields(ln) for ln in block]
     bad = [i for i, t in enumerate(toks) if len(t) != 11]
     if bad:
         raise SourceLayoutError(path, start + bad[0] + 1, FIELDS, f"{len(toks[bad[0]])} fields")
-    try:
-        nums = np.array([t[1:] for t in toks], dtype=np.float64).reshape(-1, 10)
+    try:  # numpy reads as Python's float does ('1_0', Unicode digits): such a block takes the slow pass
+        nums = None if numbers.maybe_extra("".join(block)) else np.array([t[1:] for t in toks],
+                                                                          dtype=np.float64).reshape(-1, 10)
     except ValueError:
         nums = None
     if nums is None or not np.isfinite(nums).all():  # the slow pass names the line and the field
@@ -93,10 +98,8 @@ def _count_further_models(path: Path, lines: list[str], k: int) -> int:
 
 def read_nvm(path: Path) -> NvmCameras:
     """The first model's cameras of an NVM_V3 file; malformed lines are refused by line."""
-    if not path.is_file():
-        raise SourceLayoutError(path, None, "an NVM_V3 model file", "no such file")
-    lines = decode_lines(path, path.read_bytes())
-    head = lines[0].split() if lines else []
+    lines = decode_lines(path, read_text(path, "an NVM_V3 model file"))
+    head = split_fields(lines[0]) if lines else []
     if not head or head[0] != "NVM_V3":
         raise SourceLayoutError(path, 1, "the header 'NVM_V3'", repr(lines[0][:40]) if lines else "an empty file")
     if len(head) > 1:
@@ -107,7 +110,7 @@ def read_nvm(path: Path) -> NvmCameras:
     names, nums = _parse_block(path, lines, k + 1, count)
     if (nums[:, 9] != 0).any():
         i = int(np.flatnonzero(nums[:, 9] != 0)[0])
-        raise SourceLayoutError(path, k + 2 + i, f"{FIELDS} (the last field 0)", repr(lines[k + 1 + i].split()[-1]))
+        raise SourceLayoutError(path, k + 2 + i, f"{FIELDS} (the last field 0)", repr(split_fields(lines[k + 1 + i])[-1]))
     bad_f = ~(nums[:, 0] > 0)
     if bad_f.any():
         i = int(np.flatnonzero(bad_f)[0])

@@ -43,6 +43,8 @@ _CHUNK = 1 << 16
 _SCAN_CHUNK = 16 << 20
 _SCAN_FIRST = 64 << 20   # larger files get their lines scanned in chunks before the whole file is read
 _NEWLINE = re.compile(r"\r\n|\r|\n")
+_BLANKS = " \t\v\f\r\n"
+_BLANK_RUN = re.compile(r"[ \t\v\f\r\n]+")
 _NEWLINE_B = re.compile(rb"\r\n|\r")
 _KINDS = ((stat.S_ISDIR, "a folder (directory)"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
           (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
@@ -210,6 +212,15 @@ def decode_lines(path: str | Path, data: bytes) -> list[str]:
     return lines
 
 
+def split_fields(line: str) -> list[str]:
+    """The fields of a line split at runs of ASCII blanks only: ``str.split()`` also splits at no-break,
+    ideographic and other Unicode spaces, which no format means as a separator (such a field is then refused
+    where a number is expected). An ASCII line takes the fast built-in split."""
+    if line.isascii():
+        return line.split()
+    return [f for f in _BLANK_RUN.split(line.strip(_BLANKS)) if f]
+
+
 def parse_number(tok: str, path: str | Path, line: int, what: str) -> float:
     """One finite float of the ``core.numbers`` grammar, or an error saying which field of which line is wrong."""
     if not numbers.is_float(tok):
@@ -264,7 +275,7 @@ def _matrix_fast(datas: Sequence[bytes], rows: int, cols: int) -> np.ndarray | N
 
 def _matrix_slow(path: str | Path, data: bytes, rows: int, cols: int) -> list[float]:
     """The numbers of one matrix file read with Python's ``float``, or the precise error for it."""
-    lines = [(n, ln.split()) for n, ln in enumerate(decode_lines(path, data), start=1)]
+    lines = [(n, split_fields(ln)) for n, ln in enumerate(decode_lines(path, data), start=1)]
     lines = [(n, t) for n, t in lines if t]
     for n, toks in lines[:rows]:
         if len(toks) != cols:

@@ -28,6 +28,7 @@ import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError, UsageError
 from lsi_tools.core.geometry import invert, quat_normalize
+from lsi_tools.ingest.readers.text import read_text
 from lsi_tools.ingest.readers.text_table import read_table, row_line
 from lsi_tools.ingest.readers.trajectory_header import FORMATS, WITH_DEVICE, Layout, trajectory_layout
 
@@ -118,9 +119,7 @@ def read_trajectory(path: Path, fmt: str = "auto", device: str | None = None, un
     columns named by a header are read by name; a file that another format fits better is refused."""
     path = Path(path)
     if data is None:
-        if not path.is_file():
-            raise SourceLayoutError(path, None, "a trajectory file", "no such file")
-        data = path.read_bytes()
+        data = read_text(path, "a trajectory file")
     if unit not in NS_PER_UNIT:
         raise SourceLayoutError(path, None, f"a time unit among {', '.join(NS_PER_UNIT)}", unit)
     layout = trajectory_layout(path, data, fmt, unit)

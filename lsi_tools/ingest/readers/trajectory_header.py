@@ -27,7 +27,9 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
+from lsi_tools.core import numbers
 from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.ingest.readers.text import strip_bom
 
 FORMATS = ("tum", "euroc", "kapture", "lamar", "4seasons")
 SEPARATOR = {"tum": " ", "euroc": ",", "4seasons": ",", "kapture": ",", "lamar": ","}
@@ -139,11 +141,9 @@ def _parse_header(path: Path, line: int, text: str, strict: bool) -> _Header | N
 
 
 def _is_number(field: bytes) -> bool:
-    try:
-        float(field)
-    except ValueError:
-        return False
-    return True
+    """A number by ``core.numbers`` (float columns also spell nan/inf), not by Python's float ('1_0', ...)."""
+    tok = field.strip()
+    return numbers.is_float(tok) or (tok.isascii() and numbers.non_finite_word(tok.decode("ascii")))
 
 
 def _first_lines(path: Path, data: bytes) -> tuple[list[tuple[int, str]], int, bytes, int]:
@@ -199,6 +199,7 @@ def _misfits(header: _Header | None, first: bytes, declared_kapture: bool, unit:
 
 def trajectory_layout(path: Path, data: bytes, fmt: str, unit: str) -> Layout:
     """The layout to read ``data`` with, for ``fmt`` ('auto' or a format name), or a refusal saying why."""
+    data = strip_bom(data)  # the BOM rule of readers.text: dropped at the start, as read_table drops it
     comments, n, first, offset = _first_lines(path, data)
     declared_kapture = any("kapture format" in c for _, c in comments)
     header = None
