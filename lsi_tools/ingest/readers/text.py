@@ -104,7 +104,8 @@ def _long_line(buf: bytes, start: int, cap: int) -> tuple[int | None, int]:
             if k < 0:
                 return start, start
         start = k + 1
-    return None, start
+    tail = max(buf.rfind(b"\n", max(start, 0)), buf.rfind(b"\r", max(start, 0)))  # lines ending before the end
+    return None, (tail + 1 if tail >= 0 else start)
 
 
 def _line_at(fd: int | None, data: bytes | None, offset: int) -> int:
