@@ -47,7 +47,7 @@ def read_image_list(path: Path) -> ImageList:
         if not files:
             raise SourceLayoutError(path, None, "an image list file or a folder with cam*/data.csv", "neither")
         return _read_euroc_lists(path, tuple(files))
-    if path.name == "records_camera.txt":  # (read, with its own checks, by the kapture reader)  # kapture: timestamps in us, paths under records_data/
+    if path.name == "records_camera.txt":  # kapture: timestamps in us, paths under records_data/ (its own reader)
         t, cam, rel, root = read_kapture_records(path)
         return ImageList(t, cam, rel, root, (path,), np.zeros(len(t), np.int32), np.arange(len(t)))
     if path.name == "data.csv":

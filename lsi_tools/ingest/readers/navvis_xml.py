@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from lsi_tools.core import numbers
-from lsi_tools.core.geo import MAX_ANGLE_RAD, MAX_COORD_M, MAX_HEIGHT_M, out_of_range
 from lsi_tools.core.errors import SourceLayoutError
+from lsi_tools.core.geo import MAX_ANGLE_RAD, MAX_COORD_M, MAX_HEIGHT_M, out_of_range
 from lsi_tools.ingest.kit import unit_quaternions
 from lsi_tools.ingest.readers.text import decode_lines, read_text
 

@@ -110,7 +110,8 @@ def read_nvm(path: Path) -> NvmCameras:
     names, nums = _parse_block(path, lines, k + 1, count)
     if (nums[:, 9] != 0).any():
         i = int(np.flatnonzero(nums[:, 9] != 0)[0])
-        raise SourceLayoutError(path, k + 2 + i, f"{FIELDS} (the last field 0)", repr(split_fields(lines[k + 1 + i])[-1]))
+        last = split_fields(lines[k + 1 + i])[-1]
+        raise SourceLayoutError(path, k + 2 + i, f"{FIELDS} (the last field 0)", repr(last))
     bad_f = ~(nums[:, 0] > 0)
     if bad_f.any():
         i = int(np.flatnonzero(bad_f)[0])

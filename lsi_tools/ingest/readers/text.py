@@ -46,8 +46,8 @@ _NEWLINE = re.compile(r"\r\n|\r|\n")
 _BLANKS = " \t\v\f\r\n"
 _BLANK_RUN = re.compile(r"[ \t\v\f\r\n]+")
 _NEWLINE_B = re.compile(rb"\r\n|\r")
-_KINDS = ((stat.S_ISDIR, "a folder (directory)"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
-          (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+_KINDS = ((stat.S_ISDIR, "a folder (directory)"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
 
 
 def strip_bom(data: bytes) -> bytes:

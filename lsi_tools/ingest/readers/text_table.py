@@ -123,8 +123,8 @@ def _fast_table(data: bytes, kinds: str, sep: str) -> list[np.ndarray] | None:
 
 def _slow_table(path: Path, data: bytes, kinds: str, sep: str, what: str, extra_ok: bool) -> list[np.ndarray]:
     """Line-by-line reader: the reference behaviour, with the exact line of the first bad row."""
-    conv: dict[str, Callable[[str], object]] = {"f": numbers.to_float_or_non_finite, "i": numbers.to_int, "s": str, "r": str,
-                                                "t": numbers.to_ns, "x": str}
+    conv: dict[str, Callable[[str], object]] = {"f": numbers.to_float_or_non_finite, "i": numbers.to_int,
+                                                "s": str, "r": str, "t": numbers.to_ns, "x": str}
     read = [j for j, k in enumerate(kinds) if k != "x"]
     rows: list[list[object]] = []
     for n, raw in enumerate(_LINE_END.split(decode_utf8(path, data)), 1):
