@@ -159,10 +159,17 @@ def read_poses(path: Path, data: bytes | None = None) -> ScanPoses:
     if len(tags) != 11 * n or tags != POSE_TAGS * n:
         _locate_pose_error(path, root)
     texts = [e.text for e in elems]
-    nums = [(texts[k] or "").encode() for i in range(n) for k in (11 * i + j for j in NUMERIC)]
-    if not numbers.all_floats(nums):  # the grammar on every number at once; the walk names the first offender
+    nums = [texts[k::11] for k in NUMERIC]
+    # float() reads the grammar, the inf/nan words (refused as non-finite below) and, only in text holding a '_'
+    # or a non-ASCII character, more: only then is every token matched (the walk names the first offender).
+    if numbers.maybe_extra("".join(t or "" for col in nums for t in col)) and not numbers.all_floats(
+            [(t or "").encode() for col in nums for t in col]):
         _locate_pose_error(path, root)
-    values = np.array([[float(v) for v in texts[k::11]] for k in NUMERIC], dtype=np.float64).T  # type: ignore[arg-type]
+    try:
+        values = np.array([[float(v) for v in col] for col in nums], dtype=np.float64).T  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        _locate_pose_error(path, root)
+        raise  # unreachable: the walk raises
     ids = [(texts[11 * i + 1] or "").strip() for i in range(n)]
     return _finish_poses(path, ids, values, lambda i, k: repr((texts[11 * i + NUMERIC[k]] or "").strip()))
 
