@@ -154,7 +154,7 @@ def _read_checked(path: str | Path, what: str, size_limit: str, size_cap: int, l
         if len(data) > size_cap:  # it grew while read
             raise SourceLayoutError(path, None, f"{what} of at most {size_cap:,} bytes",
                                     refusal(size_limit, f"{len(data):,} bytes"))
-        if line_cap is not None and size <= _SCAN_FIRST:
+        if line_cap is not None and size <= _SCAN_FIRST and len(data) > line_cap:  # shorter: no line can be over
             _check_lines(path, None, data, what, line_cap)
     finally:
         os.close(fd)
@@ -187,10 +187,30 @@ def optional_file(path: str | Path) -> bool:
 
 def read_all(paths: Sequence[str | Path], what: str = "a readable file") -> list[bytes]:
     """The bytes of every file, in order, each checked as ``read_text`` checks one (the limits looked up once:
-    there can be tens of thousands of tiny files). ``os.open``/``os.read`` skip the buffered file object that
-    ``open()`` builds, which halves the cost per file."""
+    there can be tens of thousands of tiny files, so the common case, a small regular file, is one tight loop:
+    ``os.open``/``fstat``/``os.read`` skip the buffered file object that ``open()`` builds, and a file no longer
+    than a line may be needs no line scan)."""
     size_cap, line_cap = limit("text_bytes"), limit("line_bytes")
-    return [_read_checked(p, what, "text_bytes", size_cap, line_cap) for p in paths]
+    small = min(_CHUNK, line_cap, size_cap)
+    flags = os.O_RDONLY | getattr(os, "O_BINARY", 0) | getattr(os, "O_NONBLOCK", 0)
+    out = []
+    for p in paths:
+        try:
+            fd = os.open(p, flags)
+        except OSError:
+            fd = -1
+        if fd >= 0:
+            try:
+                st = os.fstat(fd)
+                if stat.S_ISREG(st.st_mode) and st.st_size < small:
+                    data = os.read(fd, small)
+                    if len(data) < small:  # the whole file (it did not grow past the checks meanwhile)
+                        out.append(data)
+                        continue
+            finally:
+                os.close(fd)
+        out.append(_read_checked(p, what, "text_bytes", size_cap, line_cap))  # the checks, or the refusal
+    return out
 
 
 def decode_lines(path: str | Path, data: bytes) -> list[str]:
