@@ -11,12 +11,22 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
+from lsi_tools.core import numbers
+
 MAX_NAME_BYTES = 200
 
 
 def _number(text: str | float, kind: type) -> float:
+    """A number from an option: text follows ``core.numbers`` (no '1_0', no other scripts' digits), so an option
+    reads the same numbers a source file does."""
     try:
-        v = kind(text)
+        if isinstance(text, str):
+            text = text.strip(" \t")
+            v = numbers.to_float(text, finite=False) if kind is float else numbers.to_int(text)
+        else:
+            v = kind(text)
+    except OverflowError:
+        raise argparse.ArgumentTypeError(f"expected a number in range, got {text!r}") from None
     except (TypeError, ValueError):
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not math.isfinite(v):
@@ -54,8 +64,8 @@ def int_in(lo: int, hi: int | None = None) -> Callable[[str | int], int]:
     """An integer type with inclusive bounds (``hi`` None: no upper bound)."""
     def parse(text: str | int) -> int:
         try:
-            v = int(text)
-        except (TypeError, ValueError):
+            v = numbers.to_int(text.strip(" \t")) if isinstance(text, str) else int(text)
+        except (TypeError, ValueError, OverflowError):
             raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
         if v < lo or (hi is not None and v > hi):
             rng = f">= {lo}" if hi is None else f"between {lo} and {hi}"

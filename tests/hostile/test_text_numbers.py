@@ -177,3 +177,18 @@ def test_cli_refuses_underscore_number_in_one_line(tmp_path: Path) -> None:
                   paths["images"], tmp_path / "out", "-q")
     assert_one_line(res, "trajectory.txt:2")
     assert not (tmp_path / "out").exists()
+
+
+def test_options_read_the_same_grammar() -> None:
+    """core.values (argparse types) go through core.numbers too: '--max-gap-ms 1_0' is not 10."""
+    import argparse
+
+    from lsi_tools.core.values import finite_float, int_in
+
+    assert finite_float("1.5") == 1.5 and int_in(0)("12") == 12
+    for bad in ("1_0", "１", "inf", "0x10"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            finite_float(bad)
+    for bad in ("1_0", "١", "9" * 5000):
+        with pytest.raises(argparse.ArgumentTypeError):
+            int_in(0)(bad)
