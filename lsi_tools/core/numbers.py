@@ -36,7 +36,9 @@ MAX_WHOLE_S = 9_223_372_035  # whole seconds whose nanoseconds (plus a fraction)
 
 def is_float(tok: str | bytes) -> bool:
     """Whether ``tok`` is a number of the float grammar (finite or not: '1e400' matches, 'inf' does not)."""
-    return (_FLOAT_B if isinstance(tok, bytes) else _FLOAT_RE).fullmatch(tok) is not None
+    if isinstance(tok, bytes):
+        return _FLOAT_B.fullmatch(tok) is not None
+    return _FLOAT_RE.fullmatch(tok) is not None
 
 
 def non_finite_word(tok: str) -> bool:
