@@ -111,8 +111,9 @@ def load_json(text: str | bytes, path: str | Path, what: str = "a JSON document"
                                 "nesting too deep to read") from None
     except UnicodeDecodeError as e:
         raise SourceLayoutError(path, None, f"{what} in UTF-8", f"the byte at offset {e.start}") from None
-    except ValueError as e:  # json.JSONDecodeError, and int() past the digit limit
-        line = getattr(e, "lineno", None)
-        raise SourceLayoutError(path, line, what, str(e).split(":")[0][:120]) from None
+    except json.JSONDecodeError as e:
+        raise SourceLayoutError(path, e.lineno, what, f"invalid JSON ({e.msg} at column {e.colno})") from None
+    except ValueError:  # int() past Python's digit limit
+        raise SourceLayoutError(path, None, what, "a number of thousands of digits") from None
     check_depth(doc, path, what)
     return doc

@@ -66,7 +66,7 @@ def test_kapture_rigs_txt_that_is_a_link_loop_is_not_taken_as_absent(tmp_path):
 
 
 @pytest.mark.parametrize("data, text", [(b"\x82\xffgarbage", "found the byte 0x82 at offset 0"),
-                                        (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
+                                        (b"[" * 100_000 + b"]" * 100_000, "nested at most"),
                                         (b"{\"a\": ", "invalid JSON")])
 def test_a_broken_report_that_evaluate_adds_to_is_refused_naming_it(tmp_path, data, text):
     """``lsi evaluate --report FILE`` goes through add_section: a non-UTF-8 report was a UnicodeDecodeError."""
