@@ -1,9 +1,8 @@
-"""The ``lsi`` command. This package is the only code that prints, draws progress bars or picks exit codes.
+"""The body of the ``lsi`` command: the parser, running a command, and turning how it ended into one line and
+an exit code (``lsi_tools.cli.main`` calls ``run`` then ``report``, with the stop signals arranged around them).
 
 Each command lives in its own module here with ``register(sub)`` (adds its argparse sub-parser and sets
 ``func``); ``COMMAND_MODULES`` is the explicit list, in the order ``lsi --help`` shows them.
-
-Exit codes: 0 ok, 1 the data or a check failed (one clear line naming file and line), 2 bad usage.
 """
 
 from __future__ import annotations
@@ -11,20 +10,21 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import errno
+import os
 import re
 import signal
 import sys
-import threading
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
-from rich.markup import escape
 
 from lsi_tools import __version__
-from lsi_tools.cli._console import err
+from lsi_tools.cli import Terminated
+from lsi_tools.cli._console import StreamError, clean, err, escape, stderr, stdout
 from lsi_tools.cli._guard import check_destinations, normalise_argv, require_extras
 from lsi_tools.core.atomic import remove_live
 from lsi_tools.core.errors import LsiError, UsageError, ValidationError
@@ -46,7 +46,11 @@ class _Parser(argparse.ArgumentParser):
     """Bad usage is one line naming the option (argparse's default prints the whole usage block first)."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog}: error: {clean(message)} (see {self.prog} --help)\n")
+
+    def _print_message(self, message: str, file: Any = None) -> None:
+        if message:  # through the safe streams: an argument holding non-UTF-8 bytes is echoed escaped
+            (stderr if file is None or file is sys.stderr else stdout).write(message)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -81,44 +85,33 @@ _TMP = re.compile(r"/\.([^/]+)\.tmp-\d+-[0-9a-f]{8}")
 
 
 def _error(text: str) -> None:
-    """One line on stderr, whatever the message holds (YAML errors carry newlines of their own)."""
-    err.print(f"[red]error[/red]: {escape(' '.join(text.split()))}")
+    """One line on stderr, whatever the message holds (YAML errors carry newlines of their own, a file name
+    may hold control characters or bytes that are not UTF-8)."""
+    err.print(f"[red]error[/red]: {escape(text)}")
 
 
-def _destination(args: argparse.Namespace) -> str:
+def _destination(args: argparse.Namespace | None) -> str:
     """What the command was writing, for an OS error that names no file (disk full inside a library)."""
+    if args is None:
+        return ""
     if args.command == "split" and getattr(args, "name", None):
         return f"while writing {Path(args.out) / 'splits' / (args.name + '.parquet')}"
     for name in ("out", "dest", "dir", "json", "html", "model"):
         v = getattr(args, name, None)
-        if v is not None and (name != "out" or args.command == "convert"):
+        if isinstance(v, (str, Path)) and (name != "out" or args.command == "convert"):  # not `schema --json`
             return f"while writing {v}"
     return ""
 
 
-class Terminated(BaseException):
-    """SIGTERM or SIGHUP: unwinds like Ctrl-C, so every temporary file and folder is removed."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = signum
-
-
-def _on_signal(signum: int, _frame: object) -> None:
-    raise Terminated(signum)
-
-
-@contextmanager
-def _signals_unwind() -> Iterator[None]:
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+def _not_utf8(raw: Sequence[str]) -> None:
+    """Refuse an argument holding bytes that are not UTF-8 (Python passes them as surrogate escapes): the
+    Parquet library opens paths by their UTF-8 text only, so such a name cannot be read or written."""
+    for a in raw:
+        try:
+            a.encode("utf-8")
+        except UnicodeEncodeError:
+            raise UsageError(f"argument '{clean(a)}' holds bytes that are not UTF-8; lsi reads and writes "
+                             "UTF-8 names only (rename it)") from None
 
 
 @contextmanager
@@ -127,7 +120,7 @@ def _logging(verbose: bool) -> Iterator[None]:
         yield
         return
     log = logging.getLogger("lsi_tools")
-    handler = logging.StreamHandler(sys.stderr)
+    handler = logging.StreamHandler(stderr)  # type: ignore[arg-type]
     handler.setFormatter(logging.Formatter("%(message)s"))
     log.addHandler(handler)
     old = log.level
@@ -139,45 +132,93 @@ def _logging(verbose: bool) -> Iterator[None]:
         log.setLevel(old)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def run(argv: Sequence[str] | None, state: dict[str, Any]) -> int:
+    """Parse and run one command; its failure propagates (to ``report``). ``state['args']`` holds the parsed
+    arguments once there are any."""
     parser = build_parser()
     raw = list(sys.argv[1:] if argv is None else argv)
-    try:
-        commands = [n for a in parser._actions if isinstance(a, argparse._SubParsersAction) for n in a.choices]
-        raw = normalise_argv(raw, commands)
-    except UsageError as e:
-        err.print(f"[red]error[/red]: {escape(str(e))}")
-        return 2
+    _not_utf8(raw)
+    commands = [n for a in parser._actions if isinstance(a, argparse._SubParsersAction) for n in a.choices]
+    raw = normalise_argv(raw, commands)
     try:
         args = parser.parse_args(raw)
     except SystemExit as e:  # argparse has printed usage (exit 2) or --help / --version (exit 0)
         return int(e.code or 0) if not isinstance(e.code, str) else 2
-    try:
-        # numpy's overflow warnings would be a second stderr line: the checks after them refuse the values
-        with _signals_unwind(), _logging(getattr(args, "verbose", False)), np.errstate(all="ignore"):
-            require_extras(args)
-            check_destinations(args)
-            return int(args.func(args))
-    except ValidationError as e:
-        for p in e.problems:
+    state["args"] = args
+    # numpy's overflow warnings would be a second stderr line: the checks after them refuse the values
+    with _logging(getattr(args, "verbose", False)), np.errstate(all="ignore"):
+        require_extras(args)
+        check_destinations(args)
+        code = int(args.func(args))
+    stdout.flush()  # a full disk behind stdout shows here, not at exit
+    return code
+
+
+def _signal_in(e: BaseException | None) -> int:
+    """The stop signal an exception carries, directly or in its chain (a library that wraps it)."""
+    seen: set[int] = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, KeyboardInterrupt):
+            return int(signal.SIGINT)
+        if isinstance(e, Terminated):
+            return e.signum
+        e = e.__cause__ or e.__context__
+    return 0
+
+
+def _abandon_stdout() -> None:
+    """Point a stdout that can take no more (closed pipe, full disk) at /dev/null, so the interpreter's own
+    flush at exit does not print a second error."""
+    with suppress(OSError, ValueError, AttributeError, __import__("io").UnsupportedOperation):
+        fd = sys.stdout.fileno()
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, fd)
+        os.close(null)
+
+
+def report(failure: BaseException | None, code: int, state: dict[str, Any], signum: int) -> int:
+    """Print how the run ended (at most one line) and return the exit code; re-raises what is not a data,
+    usage, system or signal failure (a bug: its traceback is the report)."""
+    signum = signum or _signal_in(failure)
+    if signum:
+        remove_live()
+        name = "interrupted" if signum == signal.SIGINT else f"terminated by {signal.Signals(signum).name}"
+        _quiet_error(f"{name} (nothing was left half-written)")
+        return 128 + signum
+    if failure is None:
+        return code
+    if isinstance(failure, StreamError) and failure.filename == "stdout":
+        _abandon_stdout()
+        if failure.errno != errno.EPIPE:  # the reader went away (`lsi schema | head`): nothing to say
+            _error(f"stdout: {failure.strerror}")
+            return 1
+        return 128 + signal.SIGPIPE
+    if isinstance(failure, ValidationError):
+        for p in failure.problems:
             _error(str(p))
         return 1
-    except UsageError as e:
-        _error(str(e))
+    if isinstance(failure, UsageError):
+        _error(str(failure))
         return 2
-    except LsiError as e:
-        _error(str(e))
+    if isinstance(failure, LsiError):
+        _error(str(failure))
         return 1
-    except OSError as e:  # permission, disk full, name too long, a folder where a file is expected, ...
-        path = e.filename2 or e.filename  # a failed rename names its destination second
-        where = _TMP.sub(r"/\1", str(path)) if path else _destination(args)  # the target, not its temp twin
-        _error((f"{where}: " if where else "") + (e.strerror or str(e)) + " (nothing was left half-written)")
+    if isinstance(failure, UnicodeEncodeError) and "surrogate" in str(failure.reason):
+        name = clean(str(failure.object)) if isinstance(failure.object, str) else "a name"
+        _error(f"{name}: a file or folder name holds bytes that are not UTF-8; lsi reads and writes UTF-8 names "
+               "only (rename it; nothing was left half-written)")
         return 1
-    except KeyboardInterrupt:
-        remove_live()
-        err.print("interrupted (nothing was left half-written)")
-        return 130
-    except Terminated as e:
-        remove_live()
-        err.print(f"terminated by {signal.Signals(e.signum).name} (nothing was left half-written)")
-        return 128 + e.signum
+    if isinstance(failure, OSError):  # permission, disk full, name too long, a folder where a file is expected
+        path = failure.filename2 or failure.filename  # a failed rename names its destination second
+        where = _TMP.sub(r"/\1", str(path)) if path else _destination(state.get("args"))  # not its temp twin
+        _error((f"{where}: " if where else "") + (failure.strerror or str(failure))
+               + " (nothing was left half-written)")
+        return 1
+    raise failure
+
+
+def _quiet_error(line: str) -> None:
+    """The signal's line: stderr may be gone too (a closed terminal sends SIGHUP)."""
+    with suppress(OSError):
+        err.print(clean(line))

@@ -14,7 +14,7 @@ import argparse
 import importlib.util
 from pathlib import Path
 
-from lsi_tools.cli._console import out
+from lsi_tools.cli._console import escape, out
 from lsi_tools.cli.synth import add_capture_options
 from lsi_tools.core.values import int_in
 
@@ -46,7 +46,7 @@ def _step(argv: list[str], quiet: bool = False) -> int:
 
     if quiet:
         return main([*argv, "-q"])
-    out.print(f"[bold]$ lsi {' '.join(argv)}[/bold]")
+    out.print(f"[bold]$ lsi {escape(' '.join(argv))}[/bold]")
     return main(argv)
 
 

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
-from lsi_tools.cli._console import out
+from lsi_tools.cli._console import out, stdout
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,7 +18,7 @@ def run(args: argparse.Namespace) -> int:
     from lsi_tools.core.schema import FRAME_COLUMNS, SCHEMA_VERSION, schema_json
 
     if args.json:
-        sys.stdout.write(json.dumps(schema_json(), indent=2) + "\n")
+        stdout.write(json.dumps(schema_json(), indent=2) + "\n")
         return 0
     from rich.table import Table
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lsi_tools.cli._console import out, progress
+from lsi_tools.cli._console import escape, out, progress
 from lsi_tools.core.values import int_in
 
 DEFAULT_LOCATIONS = 80
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
                          overwrite=args.overwrite, on_location=tick)
     if not args.quiet:
         w, h = res.image_size
-        out.print(f"wrote {res.root}: scan {res.scan}, {res.locations} locations, {res.images} images "
+        out.print(f"wrote {escape(str(res.root))}: scan {escape(str(res.scan))}, {res.locations} locations, {res.images} images "
                   f"({w}x{h}, stored sideways)")
-        out.print(f"  next: lsi convert navvis-indoor {res.root} OUT")
+        out.print(f"  next: lsi convert navvis-indoor {escape(str(res.root))} OUT")
     return 0
