@@ -5,9 +5,9 @@ before ``main`` had a handler: a KeyboardInterrupt traceback) and a signal raise
 turned it into an error of its own (pyarrow's compute: exit 1 with a TypeError traceback). Each command is run
 in children signalled at spread delays from 0 to ~2 s, a few at a time.
 
-Delays count from the moment lsi's own code starts (``main`` blocks the stop signals as its first act; the test
-watches for that in /proc/PID/status): before it, the interpreter is still starting (site and the editable
-install's import hook, ~50 ms) and a Ctrl-C there is the interpreter's own affair, out of this project's reach.
+Delays count from the moment the child begins loading numpy (seen in /proc/PID/maps), i.e. lsi's imports are
+under way: before that the interpreter is still starting (site and the editable install's import hook, ~50 ms)
+and a Ctrl-C there is the interpreter's own affair, out of this project's reach.
 A child may also end *killed by* the signal (returncode -N, what a shell shows as 128 + N): Python re-raises
 SIGINT at exit to tell its parent it was interrupted when the KeyboardInterrupt passed through some C code.
 Either way nothing may be left behind and at most the one line printed.
@@ -56,19 +56,19 @@ def _alive(p: subprocess.Popen) -> bool:
     return os.waitid(os.P_PID, p.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is None
 
 
-def _blocked_stops(pid: int) -> bool:
+def _loading_numpy(pid: int) -> bool:
+    """The child has begun loading numpy: the interpreter's start-up is over and lsi's imports are under way
+    (the window where a signal used to be a KeyboardInterrupt traceback)."""
     try:
-        status = Path(f"/proc/{pid}/status").read_text()
+        return "_multiarray_umath" in Path(f"/proc/{pid}/maps").read_text()
     except OSError:
         return False
-    mask = int(next(ln.split()[1] for ln in status.splitlines() if ln.startswith("SigBlk:")), 16)
-    return bool(mask & (1 << (signal.SIGINT - 1)))
 
 
 def _wait_start(p: subprocess.Popen) -> float:
-    """Wait until lsi's main has started (it blocks SIGINT first thing); returns when that was seen."""
+    """Wait until lsi's imports have begun; returns when that was seen."""
     deadline = time.monotonic() + 60
-    while _alive(p) and not _blocked_stops(p.pid) and time.monotonic() < deadline:
+    while _alive(p) and not _loading_numpy(p.pid) and time.monotonic() < deadline:
         time.sleep(0.0005)
     return time.monotonic()
 
