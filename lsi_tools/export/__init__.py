@@ -9,6 +9,8 @@ written to a temporary sibling and renamed into place; nothing is replaced unles
 
 from __future__ import annotations
 
+import os
+import sqlite3
 from collections.abc import Callable
 from pathlib import Path
 
@@ -59,9 +61,22 @@ def export_dataset(ds: Dataset, fmt: str, dest: str | Path, split: str | None = 
     if fmt not in FORMATS:
         raise LsiError(f"unknown export format {fmt!r} (expected one of {', '.join(FORMATS)})")
     dest = Path(dest)
-    with atomic_dir(dest, overwrite) as tmp:
-        if fmt in WHOLE:
-            rels = WHOLE[fmt](ds, tmp, split)
-        else:
-            rels = _per_group(ds, tmp, split, fmt, rig_tolerance_m, rig_tolerance_deg)
+    try:
+        with atomic_dir(dest, overwrite) as tmp:
+            if fmt in WHOLE:
+                rels = WHOLE[fmt](ds, tmp, split)
+            else:
+                rels = _per_group(ds, tmp, split, fmt, rig_tolerance_m, rig_tolerance_deg)
+    except (RuntimeError, sqlite3.Error) as e:  # a native writer's failure (pycolmap's C++, SQLite): no errno
+        raise LsiError(f"{dest}: writing {fmt} failed{_why(dest)}: {' '.join(str(e).split())[:300]} (nothing was "
+                       "left half-written)") from None
     return [dest / r for r in rels]
+
+
+def _why(dest: Path) -> str:
+    """What a native library's message leaves out ("No registered database factory succeeded" is a full disk)."""
+    try:
+        st = os.statvfs(dest.parent if str(dest.parent) else ".")
+    except OSError:
+        return ""
+    return " (no space left on the device)" if st.f_bavail * st.f_frsize < (1 << 20) else ""

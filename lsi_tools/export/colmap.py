@@ -102,18 +102,40 @@ def write_database(rec: Any, path: Path) -> None:
         db.close()
 
 
+def _read_back(pycolmap: Any, rec: Any, model: Path) -> None:
+    """COLMAP's writers do not check their streams: a disk that fills up mid-file leaves it cut short without
+    an error. Reading the model back and counting is the check (milliseconds for thousands of images)."""
+    try:
+        back = pycolmap.Reconstruction(str(model))
+        same = (back.num_cameras(), back.num_images(), back.num_frames()) == (
+            rec.num_cameras(), rec.num_images(), rec.num_frames())
+    except (RuntimeError, ValueError):
+        same = False  # pycolmap's parse error quotes its C++ source: of no use to the user
+    if not same:
+        raise RuntimeError(f"the model in {model} was cut short while being written (is the disk full?)")
+
+
 def write_colmap(ds: Dataset, out: Path, rows: np.ndarray, names: list[str], tol_m: float = 1e-6,
                  tol_deg: float = 1e-4) -> list[Path]:
     try:
-        import pycolmap  # noqa: F401
+        import pycolmap
     except ImportError:
         raise MissingExtraError("pycolmap", "colmap") from None
     m = rig_model(ds, rows, intrinsics(ds, rows, "colmap", need_params=True), tol_m, tol_deg)
     rec = build_reconstruction(m, [names[r] for r in rows])
     (out / "bin").mkdir(parents=True)
-    rec.write_text(str(out))
-    rec.write_binary(str(out / "bin"))
-    write_database(rec, out / "database.db")
+    level = pycolmap.logging.minloglevel
+    # the library never prints: COLMAP logs its retries and failures (a full disk) on stderr, and the failure
+    # reaches the user as one line anyway
+    pycolmap.logging.minloglevel = 3
+    try:
+        rec.write_text(str(out))
+        rec.write_binary(str(out / "bin"))
+        for model in (out, out / "bin"):
+            _read_back(pycolmap, rec, model)
+        write_database(rec, out / "database.db")
+    finally:
+        pycolmap.logging.minloglevel = level
     (out / "rigs.json").write_text(json.dumps({**m.summary(), "tolerance_m": tol_m, "tolerance_deg": tol_deg},
                                               indent=1) + "\n")
     paths = column_array(ds.frames, "image_path")
