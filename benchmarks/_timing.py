@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from collections.abc import Callable
 from typing import TypeVar
@@ -18,3 +20,18 @@ def best_of(k: int, fn: Callable[[], T]) -> tuple[float, T]:
         out = fn()
         best = min(best, time.perf_counter() - t0)
     return best, out  # type: ignore[return-value]
+
+
+def small() -> bool:
+    """The small mode: ``LSI_BENCH_SMALL=1`` in the environment or ``--small`` on the command line. The same code
+    paths on inputs that take seconds, not minutes; tests/test_benchmarks.py runs every benchmark this way so
+    none of them rots. Its numbers say the benchmark works, not how fast lsi is."""
+    if "--small" in sys.argv:
+        sys.argv.remove("--small")
+        os.environ["LSI_BENCH_SMALL"] = "1"
+    return os.environ.get("LSI_BENCH_SMALL") == "1"
+
+
+def ratio(what: str, value: float) -> None:
+    """The line every benchmark ends with (the test looks for it): ``ratio <what>: <value>x``."""
+    print(f"ratio {what}: {value:.2f}x", flush=True)

@@ -18,12 +18,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _timing import best_of
+from _timing import best_of, ratio, small
 
 from lsi_tools.ingest import run_conversion
 from lsi_tools.ingest.fourseasons import FourSeasons
 
-FRAMES = 10_000
+FRAMES = 300 if small() else 10_000
 IDENT = "0,0,0,0,0,0,1"
 
 
@@ -78,7 +78,7 @@ def main() -> None:
         print(f"frames: {FRAMES:,} (all key frames), images: {2 * FRAMES:,}")
         print(f"kapture_import_4seasons : {t_kap:.3f} s")
         print(f"lsi convert 4seasons    : {t_lsi:.3f} s")
-        print(f"ratio kapture / lsi     : {t_kap / t_lsi:.2f}x")
+        ratio("kapture / lsi", t_kap / t_lsi)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

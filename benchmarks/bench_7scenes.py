@@ -28,17 +28,20 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _timing import best_of
+from _timing import best_of, ratio, small
 
 WORK = Path(__file__).resolve().parent / "_work"
-ROUNDS = 5
-TREE = WORK / "7scenes_full"
+SMALL = small()
+ROUNDS = 1 if SMALL else 5
+TREE = WORK / ("7scenes_small" if SMALL else "7scenes_full")
 # scene: (train sequences, test sequences, frames per sequence) as released.
 LAYOUT = {
     "chess": ((1, 2, 4, 6), (3, 5), 1000), "fire": ((1, 2), (3, 4), 1000), "heads": ((2,), (1,), 1000),
     "office": ((1, 3, 4, 5, 8, 10), (2, 6, 7, 9), 1000), "pumpkin": ((2, 3, 6, 8), (1, 7), 1000),
     "redkitchen": ((1, 2, 5, 7, 8, 11, 13), (3, 4, 6, 12, 14), 1000), "stairs": ((2, 3, 5, 6), (1, 4), 500),
 }
+if SMALL:  # every scene and sequence, 10 frames each
+    LAYOUT = {k: (train, test, 10) for k, (train, test, _) in LAYOUT.items()}
 
 
 def c_exp(v: float) -> str:
@@ -170,6 +173,7 @@ def main() -> None:
     print(f"kapture import_7scenes (no depth conversion): {t_kap:.3f} s")
     print(f"lsi vs kapture: {t_kap / t_lsi:.1f}x faster; lsi / open().read(): {t_lsi / t_open:.2f}x; "
           f"lsi / os.read floor: {t_lsi / t_read:.2f}x")
+    ratio("kapture / lsi", t_kap / t_lsi)
     print(f"max |centre difference| lsi vs kapture (heads): {diff:.1e} m")
 
 

@@ -12,7 +12,7 @@ import bisect
 import math
 
 import numpy as np
-from _timing import best_of
+from _timing import best_of, ratio, small
 
 from lsi_tools.core.geometry import quat_normalize
 from lsi_tools.core.interpolate import interpolate_trajectory
@@ -48,7 +48,7 @@ def loop_interpolate(times, q, c, query):
 
 def main() -> None:
     rng = np.random.default_rng(0)
-    n_traj, n_query, n_loop = 100_000, 1_000_000, 100_000
+    n_traj, n_query, n_loop = (2_000, 20_000, 2_000) if small() else (100_000, 1_000_000, 100_000)
     times = np.cumsum(rng.uniform(0.004, 0.006, n_traj))
     q = quat_normalize(np.cumsum(rng.normal(scale=0.01, size=(n_traj, 4)), axis=0) + [1, 0, 0, 0])
     c = np.cumsum(rng.normal(scale=0.01, size=(n_traj, 3)), axis=0)
@@ -64,7 +64,8 @@ def main() -> None:
     per_loop = t_loop / len(sub)
     print(f"vectorised: {n_query:,} queries in {t_vec:.3f} s ({per_vec * 1e9:.0f} ns/query)")
     print(f"python loop: {len(sub):,} queries in {t_loop:.3f} s ({per_loop * 1e9:.0f} ns/query)")
-    print(f"speed-up: {per_loop / per_vec:.1f}x; max |difference| quaternion {dq:.1e}, centre {dc:.1e}")
+    ratio("loop / vectorised (speed-up)", per_loop / per_vec)
+    print(f"max |difference| quaternion {dq:.1e}, centre {dc:.1e}")
 
 
 if __name__ == "__main__":

@@ -19,12 +19,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _timing import best_of
+from _timing import best_of, ratio, small
 
 from lsi_tools.ingest import run_conversion
 from lsi_tools.ingest.kapture import Kapture
 
-SHOTS, CAMS = 25_000, 4
+SHOTS, CAMS = (500 if small() else 25_000), 4
 
 
 def write_folder(root: Path) -> None:
@@ -77,7 +77,7 @@ def main() -> None:
         print(f"records: {SHOTS * CAMS:,} ({CAMS} cameras on one rig), rig poses: {SHOTS:,}")
         print(f"kapture_from_dir + rigs_remove_inplace : {t_kap:.3f} s")
         print(f"lsi convert kapture                    : {t_lsi:.3f} s")
-        print(f"ratio kapture / lsi                    : {t_kap / t_lsi:.2f}x")
+        ratio("kapture / lsi", t_kap / t_lsi)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -15,21 +15,23 @@ Run: .venv/bin/python benchmarks/bench_navvis.py
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from _timing import best_of
+from _timing import best_of, ratio, small
 
 from lsi_tools.ingest import run_conversion
 from lsi_tools.ingest.navvis import NavvisIndoor
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "navvis-indoor"
-WORK = Path(__file__).resolve().parent / "_work" / "navvis-full"
+# the real release beside the checkout (as the tests find it), or where LSI_NAVVIS_DATA says
+REAL = Path(os.environ.get("LSI_NAVVIS_DATA") or Path(__file__).resolve().parents[2] / "shared" / "data" / "navvis-indoor")
+WORK = Path(__file__).resolve().parent / "_work" / ("navvis-small" if small() else "navvis-full")
 TUM_LSI = "2015-08-16_15.34.11"
-TARGET_POSES = 65_000
+TARGET_POSES = 600 if small() else 65_000
 
 
 def build_release(dest: Path) -> tuple[int, int]:
@@ -42,7 +44,7 @@ def build_release(dest: Path) -> tuple[int, int]:
         shutil.rmtree(dest)
     (dest / "poses").mkdir(parents=True)
     shutil.copy(REAL / "geo-reference.xml", dest / "geo-reference.xml")
-    n_loc_total = TARGET_POSES // 6
+    n_loc_total = max(TARGET_POSES // 6, 2 * len(scans))  # at least two locations per scan file
     total = 0
     for k, scan in enumerate(scans):
         n_loc = n_loc_total // len(scans) + (1 if k < n_loc_total % len(scans) else 0)
@@ -81,7 +83,8 @@ def main() -> None:
     print(f"release: {files} scan files, {poses} poses, {size:.1f} MB of XML")
     print(f"stdlib ElementTree parse only: {t_base:.3f} s")
     print(f"lsi convert navvis-indoor (end to end): {t_lsi:.3f} s")
-    print(f"ratio lsi / parse-only: {t_lsi / t_base:.2f}x (target <= 2x)")
+    print("target lsi / parse-only <= 2x")
+    ratio("lsi / parse-only", t_lsi / t_base)
 
 
 if __name__ == "__main__":

@@ -19,12 +19,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _timing import best_of
+from _timing import best_of, ratio, small
 
 from lsi_tools.ingest import run_conversion
 from lsi_tools.ingest.posecsv import PoseCsv
 
-ROWS = 100_000
+ROWS = 3_000 if small() else 100_000
 
 
 def write_csv(path: Path) -> None:
@@ -63,7 +63,8 @@ def main() -> None:
         print(f"rows: {ROWS:,}; file {src.stat().st_size / 1e6:.1f} MB")
         print(f"csv.reader parse only : {t_base:.3f} s")
         print(f"lsi convert csv       : {t_lsi:.3f} s")
-        print(f"ratio lsi / parse     : {t_lsi / t_base:.2f}x (target <= 2x)")
+        print("target lsi / parse <= 2x")
+        ratio("lsi / parse", t_lsi / t_base)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

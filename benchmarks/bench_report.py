@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _timing import best_of
+from _timing import best_of, ratio, small
 
 from lsi_tools.core import io
 from lsi_tools.core.geometry import rotation_error_deg
@@ -27,7 +27,7 @@ from lsi_tools.core.schema import build_frames, pose_arrays
 from lsi_tools.split import leakage, spatial_split
 from lsi_tools.validate import report, validate_dataset
 
-N_LOC, N_CAM = 13_000, 5
+N_LOC, N_CAM = (600 if small() else 13_000), 5
 
 
 def make_frames():
@@ -83,7 +83,7 @@ def main() -> None:
                                                       "georef": None}).root
         res = spatial_split(frames, 0.2, 2.0, seed=0)
         io.write_split(root, "spatial", res.image_ids, res.labels, res.info, frames=frames)
-        t_full, rep = best_of(3, lambda: full_report(root, tmp))
+        t_full, rep = best_of(1 if small() else 3, lambda: full_report(root, tmp))
         size = (tmp / "r.html").stat().st_size / 1e6
 
         q, t = pose_arrays(frames)
@@ -114,6 +114,7 @@ def main() -> None:
           f"{per_loop * 1e6:.1f} us/test image: speed-up {per_loop / per_vec:.0f}x (same answers: {same})")
     print(f"top-down map: downsampled to {cap:,} points {t_map:.2f} s, every image {t_all:.2f} s: "
           f"{t_all / t_map:.1f}x")
+    ratio("per-image loop / vectorised leakage", per_loop / per_vec)
 
 
 if __name__ == "__main__":

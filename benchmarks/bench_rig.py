@@ -30,12 +30,15 @@ from pathlib import Path
 
 import numpy as np
 from _rigs import ring_rig_yaml
+from _timing import ratio, small
 
 ROOT = Path(__file__).resolve().parent
-WORK = ROOT / "_work" / "rig"
-RATE_HZ, HOURS, N_CAMS, N_SHOTS = 200, 1.0, 5, 200_000
+SMALL = small()
+WORK = ROOT / "_work" / ("rig-small" if SMALL else "rig")
+OUT = ROOT / "_work" / ("rig-small-out" if SMALL else "rig-out")  # apart from its inputs (the overlap rule)
+RATE_HZ, HOURS, N_CAMS, N_SHOTS = (200, 0.01, 5, 2_000) if SMALL else (200, 1.0, 5, 200_000)
 T0_US = 1_700_000_000_000_000
-SUBSET_S = 360.0
+SUBSET_S = 10.0 if SMALL else 360.0
 
 
 def make_data() -> dict[str, object]:
@@ -61,7 +64,7 @@ def make_data() -> dict[str, object]:
 
 
 def run_lsi() -> tuple[float, float]:
-    out = WORK / "out"
+    out = OUT
     cmd = [sys.executable, "-m", "lsi_tools.cli", "convert", "rig", "--rig", str(WORK / "rig.yaml"),
            "--trajectory", str(WORK / "trajectory.txt"), "--images", str(WORK / "images.txt"), str(out),
            "--image-mode", "none", "--overwrite", "-q"]
@@ -114,7 +117,7 @@ def main() -> None:
           f"peak RSS {peak:.0f} MiB")
     k_s, k_n, _ = run_kapture(d)
     print(f"kapture read + intermediate_pose: {k_n:,} images in {k_s:.2f} s ({k_s / k_n * 1e6:.2f} us/image)")
-    print(f"ratio (kapture per image / lsi per image): {(k_s / k_n) / (lsi_s / n_img):.1f}x")
+    ratio("kapture per image / lsi per image", (k_s / k_n) / (lsi_s / n_img))
     print(f"machine: {os.cpu_count()} cores reported")
 
 
