@@ -5,6 +5,8 @@ stage commands timed by wrapping the demo's own ``_step``; then reads the verdic
 wrote: every method's median on the spatial split and on its control, the regressor / mean-pose ratios, the
 SIFT localised share, and the leakage verdicts.
 Run: .venv/bin/python benchmarks/bench_demo.py [DIR]
+Small mode (``LSI_BENCH_SMALL=1`` or ``--small``): the demo at its fewest locations (8), 64x48 images and
+--no-train (synth, conversions, splits, validations with reports); the ratio line is wall over the 180 s budget.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from _timing import ratio, small
 
 CHILD = r"""
 import json, sys, time
@@ -27,16 +31,19 @@ def timed(argv, quiet=False):
     return rc
 demo._step = timed
 t0 = time.perf_counter()
-rc = main(["demo", sys.argv[1], "--overwrite", "-q"])
+rc = main(["demo", sys.argv[1], "--overwrite", "-q", *sys.argv[3:]])
 json.dump({"rc": rc, "total": time.perf_counter() - t0, "stages": times}, open(sys.argv[2], "w"))
 """
 
 
 def main() -> None:
-    d = Path(sys.argv[1] if len(sys.argv) > 1 else "/tmp/bench-demo")
+    tiny = small()
+    d = Path(sys.argv[1] if len(sys.argv) > 1 else ("/tmp/bench-demo-small" if tiny else "/tmp/bench-demo"))
     res = Path(str(d) + ".timing.json")
+    # train and evaluate (torch features, the SIFT baseline) take minutes at any size; their tests run them
+    extra = ["--locations", "8", "--image-size", "64x48", "--no-train"] if tiny else []
     t = time.perf_counter()
-    subprocess.run([sys.executable, "-c", CHILD, str(d), str(res)], check=True)
+    subprocess.run([sys.executable, "-c", CHILD, str(d), str(res), *extra], check=True)
     wall = time.perf_counter() - t
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = ru.ru_utime + ru.ru_stime
@@ -63,6 +70,9 @@ def main() -> None:
             rot = "-" if s["median_rotation_deg"] is None else f"{s['median_rotation_deg']:.1f} deg"
             print(f"    {name:<20} {pos} / {rot}{share}")
         print("  ", sec["data"]["interpretation"]["line"])
+    if r["rc"] != 0:
+        raise SystemExit(f"demo exit {r['rc']}")
+    ratio("wall / 180 s budget", wall / 180)
 
 
 if __name__ == "__main__":

@@ -76,8 +76,9 @@ def lsi_convert(src: Path) -> int:
 def main() -> None:
     files, poses = build_release(WORK)
     size = sum(p.stat().st_size for p in (WORK / "poses").iterdir()) / 1e6
-    t_base, n_base = best_of(3, lambda: stdlib_parse(WORK))
-    t_lsi, n_lsi = best_of(3, lambda: lsi_convert(WORK))
+    k = 1 if small() else 3
+    t_base, n_base = best_of(k, lambda: stdlib_parse(WORK))
+    t_lsi, n_lsi = best_of(k, lambda: lsi_convert(WORK))
     if n_base != n_lsi or n_lsi != poses:
         raise SystemExit(f"pose counts differ: stdlib {n_base}, lsi {n_lsi}, generated {poses}")
     print(f"release: {files} scan files, {poses} poses, {size:.1f} MB of XML")

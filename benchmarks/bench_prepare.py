@@ -1,4 +1,5 @@
 """Image preparation engines (issue 15): `lsi prepare` images/s with the local engine vs Ray Data, same run.
+Small mode (``LSI_BENCH_SMALL=1`` or ``--small``): 12 images, the local engine only (Ray starts in ~20 s).
 
 A dataset of N photo-like 1024x768 JPEGs (one OPENCV camera, k1 = -0.2) is cached at --size (default 256,
 so libjpeg decodes at 1/2): (a) plain, (b) with --undistort. Each engine writes into a fresh cache folder and
@@ -20,6 +21,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from _timing import ratio, small
 
 WORK = Path(__file__).resolve().parent / "_work" / "prepare"
 W, H = 1024, 768
@@ -83,8 +85,8 @@ def timed(root: Path, size: int, cpus: int, undistort: bool, engine: str) -> tup
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--images", type=int, default=300)
-    ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--images", type=int, default=12 if small() else 300)
+    ap.add_argument("--size", type=int, default=64 if small() else 256)
     ap.add_argument("--cpus", type=int, default=2)
     a = ap.parse_args()
     root = dataset(a.images)
@@ -93,6 +95,11 @@ def main() -> None:
     n = a.images
     print(f"{n} JPEGs {W}x{H} -> shorter side {a.size}; {a.cpus} CPUs; load {os.getloadavg()[0]:.1f}")
     local_plain, files_local = timed(root, a.size, a.cpus, False, "local")
+    if small():  # Ray's start alone takes ~20 s on two cores (its engine has tests/test_torch_prepare_ray.py)
+        local_und, files_und = timed(root, a.size, a.cpus, True, "local")
+        print(f"local engine: plain {local_plain:.2f} s, undistort {local_und:.2f} s ({len(files_und)} files)")
+        ratio("undistort / plain (local engine)", local_und / local_plain)
+        return
     t0 = time.perf_counter()
     with ray_session(None, a.cpus):
         start = time.perf_counter() - t0
@@ -116,6 +123,7 @@ def main() -> None:
         print(f"| {work} | {engine} | {dt:.2f} | {n / dt:.1f} | {base / dt:.2f}x |")
     print(f"Ray start (ray.init, local, {a.cpus} CPUs): {start:.1f} s; byte-identical outputs: {same}; "
           f"load after {os.getloadavg()[0]:.1f}")
+    ratio("local / ray warm (plain)", local_plain / warm)
 
 
 if __name__ == "__main__":

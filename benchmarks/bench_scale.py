@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 from _rigs import ring_rig_yaml
+from _timing import ratio, small
 
 HERE = Path(__file__).resolve().parent
 SELF = str(Path(__file__).resolve())
@@ -197,9 +198,10 @@ def layout(root: Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------- parent
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--images", type=int, default=1_000_000)
+    ap.add_argument("--images", type=int, default=2_000 if small() else 1_000_000)
     ap.add_argument("--json", type=Path)
-    ap.add_argument("--skip", nargs="*", default=[], choices=STEPS)
+    # small mode: no posedataset step (importing torch alone is ~10 s; bench_torch's small mode reads a PoseDataset)
+    ap.add_argument("--skip", nargs="*", default=["posedataset"] if small() else [], choices=STEPS)
     ap.add_argument("--keep", action="store_true", help="keep the converted datasets")
     ap.add_argument("--child", nargs=2, metavar=("STEP", "ROOT"), help=argparse.SUPPRESS)
     ap.add_argument("--with-paths", nargs=2, metavar=("SRC", "DEST"), help=argparse.SUPPRESS)
@@ -243,6 +245,8 @@ def main() -> None:
             print(res["with-paths"]["error"])
         step("posedataset", [sys.executable, SELF, "--child", "posedataset", str(posed)])
     res["load_at_end"] = os.getloadavg()[0]
+    if "step_seconds" in res.get("read-all", {}) and "step_seconds" in res.get("read-columns", {}):
+        ratio("read-all / read-columns", res["read-all"]["step_seconds"] / res["read-columns"]["step_seconds"])
     if args.json:
         args.json.write_text(json.dumps(res, indent=2) + "\n")
     if not args.keep:

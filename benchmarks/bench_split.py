@@ -16,6 +16,7 @@ import sys
 import time
 
 import numpy as np
+from _timing import ratio, small
 from scipy.spatial import cKDTree
 
 from lsi_tools.core.schema import build_frames, pose_arrays
@@ -45,7 +46,7 @@ def frames_for(centres: np.ndarray):
 
 
 def main() -> None:
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 1_000_000
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else (5_000 if small() else 1_000_000)
     frames = frames_for(campus(n))
     t0 = time.perf_counter()
     res = spatial_split(frames, test_fraction=0.2, min_gap=2.0, seed=0)
@@ -61,6 +62,7 @@ def main() -> None:
           f"independent check {d.min():.3f} m")
     if d.min() < 2.0 or abs(d.min() - a["min_train_test_distance_m"]) > 1e-9:
         raise SystemExit("independent check failed")
+    ratio("10 s target / split time", 10.0 / dt)
 
 
 if __name__ == "__main__":

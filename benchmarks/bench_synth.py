@@ -9,6 +9,8 @@
    memory; ``--scale 1000`` runs 1,000 locations for real instead of extrapolating.
 
 Run: .venv/bin/python benchmarks/bench_synth.py [--scale N]
+Small mode (``LSI_BENCH_SMALL=1`` or ``--small``): 8 locations at 64x48, scaling at 4 and 16, no demo
+(bench_demo.py's small mode runs it).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _timing import ratio
+from _timing import small as small_mode
 
 from lsi_tools.cli import main
 from lsi_tools.core.geometry import compose
@@ -62,7 +66,8 @@ def main_bench() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scale", type=int, default=0, help="also run synth at this many locations")
     args = ap.parse_args()
-    n, size = 80, (320, 240)
+    tiny = small_mode()
+    n, size = (8, (64, 48)) if tiny else (80, (320, 240))
     with tempfile.TemporaryDirectory() as tmp:
         tmp_p = Path(tmp)
         t_synth, _ = timed(lambda: synthesize(tmp_p / "cap", locations=n, image_size=size))
@@ -70,14 +75,16 @@ def main_bench() -> None:
         print(f"1. synth {n} locations ({n * 6} images {size[0]}x{size[1]}): {t_synth:.1f} s "
               f"({t_synth / (n * 6) * 1000:.0f} ms/image); bare open3d cast of the same rays {t_cast:.1f} s; "
               f"ratio synth/cast {t_synth / t_cast:.1f}x")
+        ratio("synth / bare cast", t_synth / t_cast)
 
-        sink = io.StringIO()
-        with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
-            t_demo, rc = timed(lambda: main(["demo", str(tmp_p / "demo")]))
-        print(f"2. lsi demo (defaults): {t_demo:.1f} s, exit {rc}; target < 180 s: "
-              f"{'met' if t_demo < 180 and rc == 0 else 'NOT met'} ({t_demo / 180:.2f} of the budget)")
+        if not tiny:
+            sink = io.StringIO()
+            with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+                t_demo, rc = timed(lambda: main(["demo", str(tmp_p / "demo")]))
+            print(f"2. lsi demo (defaults): {t_demo:.1f} s, exit {rc}; target < 180 s: "
+                  f"{'met' if t_demo < 180 and rc == 0 else 'NOT met'} ({t_demo / 180:.2f} of the budget)")
 
-        small = 40
+        small = 4 if tiny else 40
         t_a, _ = timed(lambda: synthesize(tmp_p / "s1", locations=small, image_size=size))
         t_b, _ = timed(lambda: synthesize(tmp_p / "s4", locations=4 * small, image_size=size))
         per_a, per_b = t_a / small, t_b / (4 * small)

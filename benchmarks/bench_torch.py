@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-from _timing import best_of
+from _timing import best_of, ratio, small
 
 WORK = Path(__file__).resolve().parent / "_work" / "torch"
 BIG = (4592, 3448)
@@ -193,6 +193,9 @@ def main() -> None:
     ap.add_argument("--skip-decode", action="store_true")
     ap.add_argument("--cached-features", action="store_true", help="reuse cached features (time the fit only)")
     args = ap.parse_args()
+    if small():  # one image per content, no training (features and fit take minutes at any size; the
+        # regressor's own tests run them): the decoding comparison and its ratio line, in seconds
+        args.images, args.skip_train = 1, True
     res: dict = {}
     if not args.skip_decode:
         res["decoding"] = []
@@ -203,6 +206,7 @@ def main() -> None:
                   f"crop, one core: {d['ratio']:.1f}x; PoseDataset {d['dataset_img_per_s_per_core']:.2f} img/s, "
                   f"PIL full decode {d['pil_img_per_s_per_core']:.2f} img/s (mean |diff| "
                   f"{d['mean_abs_diff_vs_pil']:.3f} in normalised units)")
+            ratio(f"PIL full decode / PoseDataset ({content})", d["ratio"])
     if not args.skip_train:
         torch.set_num_threads(2)
         cv2.setNumThreads(2)
