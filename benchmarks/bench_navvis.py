@@ -28,7 +28,8 @@ from lsi_tools.ingest import run_conversion
 from lsi_tools.ingest.navvis import NavvisIndoor
 
 # the real release beside the checkout (as the tests find it), or where LSI_NAVVIS_DATA says
-REAL = Path(os.environ.get("LSI_NAVVIS_DATA") or Path(__file__).resolve().parents[2] / "shared" / "data" / "navvis-indoor")
+REAL = Path(os.environ.get("LSI_NAVVIS_DATA")
+            or Path(__file__).resolve().parents[2] / "shared" / "data" / "navvis-indoor")
 WORK = Path(__file__).resolve().parent / "_work" / ("navvis-small" if small() else "navvis-full")
 TUM_LSI = "2015-08-16_15.34.11"
 TARGET_POSES = 600 if small() else 65_000

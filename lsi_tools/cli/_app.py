@@ -8,9 +8,9 @@ Each command lives in its own module here with ``register(sub)`` (adds its argpa
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import logging
-import errno
 import os
 import re
 import signal

@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
                          overwrite=args.overwrite, on_location=tick)
     if not args.quiet:
         w, h = res.image_size
-        out.print(f"wrote {escape(str(res.root))}: scan {escape(str(res.scan))}, {res.locations} locations, {res.images} images "
+        out.print(f"wrote {escape(str(res.root))}: scan {escape(str(res.scan))}, {res.locations} locations, "
+                  f"{res.images} images "
                   f"({w}x{h}, stored sideways)")
         out.print(f"  next: lsi convert navvis-indoor {escape(str(res.root))} OUT")
     return 0

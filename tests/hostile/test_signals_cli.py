@@ -80,7 +80,7 @@ def _signalled(cmds: list[tuple[list[str], float, int]]) -> list[tuple[int, str]
         batch = cmds[i:i + BATCH]
         procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for c, _, _ in batch]
         t0 = [_wait_start(p) for p in procs]
-        for (_, delay, signum), p, t in sorted(zip(batch, procs, t0), key=lambda x: x[0][1] + x[2]):
+        for (_, delay, signum), p, t in sorted(zip(batch, procs, t0, strict=True), key=lambda x: x[0][1] + x[2]):
             time.sleep(max(0.0, t + delay - time.monotonic()))
             if _alive(p):
                 p.send_signal(signum)
@@ -115,7 +115,7 @@ def _plan(make) -> list[tuple[list[str], float, int]]:  # type: ignore[no-untype
 def test_convert_signalled_at_any_moment(dataset, tmp_path):
     src, _ = dataset
     plan = _plan(lambda n: _lsi("convert", "csv", src, tmp_path / n, "--rotation", "world_from_cam", "-q"))
-    for (cmd, _, signum), (code, err) in zip(plan, _signalled(plan)):
+    for (cmd, _, signum), (code, err) in zip(plan, _signalled(plan), strict=True):
         _check(code, err, signum)
         out = Path(cmd[-4])
         if out.exists():  # complete or absent
@@ -126,7 +126,7 @@ def test_convert_signalled_at_any_moment(dataset, tmp_path):
 def test_split_signalled_at_any_moment(dataset):
     _, ds = dataset
     plan = _plan(lambda n: _lsi("split", ds, "--name", n, "--mode", "spatial", "-q"))
-    for (cmd, _, signum), (code, err) in zip(plan, _signalled(plan)):
+    for (cmd, _, signum), (code, err) in zip(plan, _signalled(plan), strict=True):
         _check(code, err, signum)
         f = ds / "splits" / f"{cmd[cmd.index('--name') + 1]}.parquet"
         if f.exists():
@@ -138,7 +138,7 @@ def test_split_signalled_at_any_moment(dataset):
 def test_validate_html_signalled_at_any_moment(dataset, tmp_path):
     _, ds = dataset
     plan = _plan(lambda n: _lsi("validate", ds, "--html", tmp_path / f"{n}.html", "-q"))
-    for (cmd, _, signum), (code, err) in zip(plan, _signalled(plan)):
+    for (cmd, _, signum), (code, err) in zip(plan, _signalled(plan), strict=True):
         _check(code, err, signum)
         html = Path(cmd[-2])
         if html.exists():
