@@ -1,99 +1,29 @@
 """The ``lsi`` command. This package is the only code that prints, draws progress bars or picks exit codes.
 
-Each command lives in its own module here with ``register(sub)`` (adds its argparse sub-parser and sets
-``func``); ``COMMAND_MODULES`` is the explicit list, in the order ``lsi --help`` shows them.
+Exit codes: 0 ok, 1 the data or a check failed (one clear line naming file and line), 2 bad usage, 128 + the
+signal's number when SIGINT (130), SIGTERM (143) or SIGHUP (129) stopped the run.
 
-Exit codes: 0 ok, 1 the data or a check failed (one clear line naming file and line), 2 bad usage.
+``main`` (the console script and ``python -m lsi_tools.cli``) lives in this module, which imports nothing but the
+standard library on purpose: the first thing it does is block the stop signals, THEN it loads numpy, pyarrow and
+rich (``cli._app``, about half a second) and installs its handler, and only then lets the signals in. A Ctrl-C
+during start-up therefore waits and ends the run like one at any later moment: one line, exit 128 + N,
+temporaries removed.
+
+The handler records the first signal and raises once (KeyboardInterrupt or ``Terminated``); later ones are only
+noted, so a second Ctrl-C cannot cut the clean-up short. A native library may turn the raised exception into an
+error of its own (pyarrow's compute argument packing catches it and raises TypeError): whatever a run ends
+with, a recorded signal is what gets reported. The command modules are listed in ``cli._app.COMMAND_MODULES``.
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib
-import logging
-import re
 import signal
-import sys
 import threading
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from pathlib import Path
-from typing import NoReturn
+from collections.abc import Sequence
+from typing import Any
 
-import numpy as np
-from rich.markup import escape
-
-from lsi_tools import __version__
-from lsi_tools.cli._console import err
-from lsi_tools.cli._guard import check_destinations, normalise_argv, require_extras
-from lsi_tools.core.atomic import remove_live
-from lsi_tools.core.errors import LsiError, UsageError, ValidationError
-
-COMMAND_MODULES: tuple[str, ...] = (
-    "demo",
-    "synth",
-    "convert",
-    "split",
-    "validate",
-    "export",
-    "prepare",
-    "train",
-    "schema",
-)
-
-
-class _Parser(argparse.ArgumentParser):
-    """Bad usage is one line naming the option (argparse's default prints the whole usage block first)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="lsi", description="Visual-localization datasets: convert, split, "
-                                     "validate. Exit codes: 0 ok, 1 data or check failed, 2 bad usage.")
-    parser.add_argument("--version", action="version", version=f"lsi_tools {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(f"lsi_tools.cli.{name}").register(sub)
-    for leaf in _leaves(parser):
-        _add_common(leaf)
-    return parser
-
-
-def _leaves(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
-    """The parsers that run a command (those without sub-commands of their own)."""
-    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
-    if not subs:
-        return [parser]
-    return [leaf for s in subs for p in dict.fromkeys(s.choices.values()) for leaf in _leaves(p)]
-
-
-def _add_common(p: argparse.ArgumentParser) -> None:
-    """-q and -v on every command."""
-    have = {o for a in p._actions for o in a.option_strings}
-    if "-q" not in have:
-        p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
-    p.add_argument("-v", "--verbose", action="store_true", help="log what is read and written (to stderr)")
-
-
-_TMP = re.compile(r"/\.([^/]+)\.tmp-\d+-[0-9a-f]{8}")
-
-
-def _error(text: str) -> None:
-    """One line on stderr, whatever the message holds (YAML errors carry newlines of their own)."""
-    err.print(f"[red]error[/red]: {escape(' '.join(text.split()))}")
-
-
-def _destination(args: argparse.Namespace) -> str:
-    """What the command was writing, for an OS error that names no file (disk full inside a library)."""
-    if args.command == "split" and getattr(args, "name", None):
-        return f"while writing {Path(args.out) / 'splits' / (args.name + '.parquet')}"
-    for name in ("out", "dest", "dir", "json", "html", "model"):
-        v = getattr(args, name, None)
-        if v is not None and (name != "out" or args.command == "convert"):
-            return f"while writing {v}"
-    return ""
+STOPS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 class Terminated(BaseException):
@@ -104,80 +34,80 @@ class Terminated(BaseException):
         self.signum = signum
 
 
-def _on_signal(signum: int, _frame: object) -> None:
-    raise Terminated(signum)
+class _Stop:
+    """The signal handler of one run: remembers the first stop signal, raises for it once."""
+
+    def __init__(self) -> None:
+        self.signum = 0
+        self.armed = True  # False once the run is over: a signal then is only noted, for the report
+
+    def __call__(self, signum: int, _frame: object) -> None:
+        if self.signum or not self.armed:
+            self.signum = self.signum or signum
+            return  # already unwinding or reporting: let that finish
+        self.signum = signum
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise Terminated(signum)
 
 
-@contextmanager
-def _signals_unwind() -> Iterator[None]:
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-
-
-@contextmanager
-def _logging(verbose: bool) -> Iterator[None]:
-    if not verbose:
-        yield
-        return
-    log = logging.getLogger("lsi_tools")
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(message)s"))
-    log.addHandler(handler)
-    old = log.level
-    log.setLevel(logging.INFO)
-    try:
-        yield
-    finally:
-        log.removeHandler(handler)
-        log.setLevel(old)
+def _drain() -> int:
+    """Take the stop signals that arrived while blocked at the end of a run (they would otherwise be
+    delivered to whatever handler the caller has, after the run's line was printed); returns the first."""
+    first = 0
+    while (info := signal.sigtimedwait(STOPS, 0)) is not None:
+        first = first or info.si_signo
+    return first
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    raw = list(sys.argv[1:] if argv is None else argv)
+    """Run ``lsi ARGV`` (default ``sys.argv[1:]``) and return its exit code."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        _app = importlib.import_module("lsi_tools.cli._app")  # signals reach the main thread only
+
+        state: dict[str, Any] = {}
+        try:
+            code = _app.run(argv, state)
+        except BaseException as e:  # noqa: BLE001 - report() re-raises what it cannot describe
+            return _app.report(e, 0, state, 0)
+        return _app.report(None, code, state, 0)
+    caller_mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)
     try:
-        commands = [n for a in parser._actions if isinstance(a, argparse._SubParsersAction) for n in a.choices]
-        raw = normalise_argv(raw, commands)
-    except UsageError as e:
-        err.print(f"[red]error[/red]: {escape(str(e))}")
-        return 2
+        _app = importlib.import_module("lsi_tools.cli._app")
+    except BaseException:
+        signal.pthread_sigmask(signal.SIG_SETMASK, caller_mask)
+        raise
+    return _guarded(_app, argv, caller_mask)
+
+
+def _guarded(app: Any, argv: Sequence[str] | None, caller_mask: set[int]) -> int:
+    stop, state, code, failure = _Stop(), {}, 0, None  # type: ignore[var-annotated]
+    old: dict[int, Any] = {}
     try:
-        args = parser.parse_args(raw)
-    except SystemExit as e:  # argparse has printed usage (exit 2) or --help / --version (exit 0)
-        return int(e.code or 0) if not isinstance(e.code, str) else 2
+        try:
+            # a signal the caller ignores (nohup, a background job's SIGINT) stays ignored
+            old = {s: signal.signal(s, stop) for s in STOPS if signal.getsignal(s) is not signal.SIG_IGN}
+            signal.pthread_sigmask(signal.SIG_SETMASK, caller_mask)  # what came during start-up arrives now
+            code = app.run(argv, state)
+        finally:
+            stop.armed = False  # a plain store: no handler can run between it and the block below
+            signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)  # nothing interrupts the report
+    except BaseException as e:  # noqa: BLE001 - a signal may arrive as any exception a library wraps it in
+        failure = e
     try:
-        # numpy's overflow warnings would be a second stderr line: the checks after them refuse the values
-        with _signals_unwind(), _logging(getattr(args, "verbose", False)), np.errstate(all="ignore"):
-            require_extras(args)
-            check_destinations(args)
-            return int(args.func(args))
-    except ValidationError as e:
-        for p in e.problems:
-            _error(str(p))
-        return 1
-    except UsageError as e:
-        _error(str(e))
-        return 2
-    except LsiError as e:
-        _error(str(e))
-        return 1
-    except OSError as e:  # permission, disk full, name too long, a folder where a file is expected, ...
-        path = e.filename2 or e.filename  # a failed rename names its destination second
-        where = _TMP.sub(r"/\1", str(path)) if path else _destination(args)  # the target, not its temp twin
-        _error((f"{where}: " if where else "") + (e.strerror or str(e)) + " (nothing was left half-written)")
-        return 1
-    except KeyboardInterrupt:
-        remove_live()
-        err.print("interrupted (nothing was left half-written)")
-        return 130
-    except Terminated as e:
-        remove_live()
-        err.print(f"terminated by {signal.Signals(e.signum).name} (nothing was left half-written)")
-        return 128 + e.signum
+        late = _drain()
+        return int(app.report(failure, code, state, stop.signum or (late if late in old else 0)))
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        signal.pthread_sigmask(signal.SIG_SETMASK, caller_mask)
+
+
+def __getattr__(name: str) -> Any:
+    """``build_parser``, ``COMMAND_MODULES`` and the rest of the command's body, loaded on first use."""
+    if name.startswith("__") or name == "_app":  # a failed import of _app must not come back here
+        raise AttributeError(name)
+    try:
+        return getattr(importlib.import_module("lsi_tools.cli._app"), name)
+    except AttributeError:
+        raise AttributeError(f"module 'lsi_tools.cli' has no attribute {name!r}") from None
