@@ -83,8 +83,9 @@ def run_cli(*args: object, ceiling_mb: int = CEILING_MB, timeout: float = 120, e
                          preexec_fn=lambda: _limit(ceiling_mb))
     if signal_after is not None:
         time.sleep(signal_after)
-        if p.poll() is None:
-            p.send_signal(signum)
+        # look without reaping (Popen.poll would reap, and wait4 below would find no child)
+        if os.waitid(os.P_PID, p.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is None:
+            os.kill(p.pid, signum)
     code, out, err, peak = _reap(p, stdin, timeout)
     return Proc(code, out.decode("utf-8", "replace"), err.decode("utf-8", "replace"), peak, time.perf_counter() - t0)
 
