@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import json
 import resource
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -38,7 +40,10 @@ json.dump({"rc": rc, "total": time.perf_counter() - t0, "stages": times}, open(s
 
 def main() -> None:
     tiny = small()
-    d = Path(sys.argv[1] if len(sys.argv) > 1 else ("/tmp/bench-demo-small" if tiny else "/tmp/bench-demo"))
+    if len(sys.argv) > 1:
+        d = Path(sys.argv[1])
+    else:  # the small mode (run by the tests) in a folder of its own each time, so no earlier run is in its way
+        d = Path(tempfile.mkdtemp(prefix="bench-demo-small-")) / "demo" if tiny else Path("/tmp/bench-demo")
     res = Path(str(d) + ".timing.json")
     # train and evaluate (torch features, the SIFT baseline) take minutes at any size; their tests run them
     extra = ["--locations", "8", "--image-size", "64x48", "--no-train"] if tiny else []
@@ -70,6 +75,8 @@ def main() -> None:
             rot = "-" if s["median_rotation_deg"] is None else f"{s['median_rotation_deg']:.1f} deg"
             print(f"    {name:<20} {pos} / {rot}{share}")
         print("  ", sec["data"]["interpretation"]["line"])
+    if tiny and len(sys.argv) <= 1:
+        shutil.rmtree(d.parent, ignore_errors=True)
     if r["rc"] != 0:
         raise SystemExit(f"demo exit {r['rc']}")
     ratio("wall / 180 s budget", wall / 180)

@@ -11,8 +11,9 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from lsi_tools.core.atomic import MARKER, owner, refuse_overlap, transient_name
+from lsi_tools.core.atomic import refuse_overlap
 from lsi_tools.core.errors import LsiError, MissingExtraError, UsageError
+from lsi_tools.core.inventory import MARKER, owner, transient_name
 from lsi_tools.core.limits import check_file_size, load_json
 
 DATASET_FILES = ("dataset.json", "frames.parquet", "splits", "images", "cache")

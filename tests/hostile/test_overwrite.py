@@ -13,7 +13,7 @@ from frames_factory import grid_frames, minimal_manifest
 from kit import lsi, snapshot, write_png
 
 from lsi_tools.core import io
-from lsi_tools.core.atomic import MARKER, read_inventory
+from lsi_tools.core.inventory import MARKER, read_inventory
 
 
 def _csv(root: Path, n: int = 12) -> Path:
