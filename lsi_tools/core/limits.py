@@ -17,6 +17,7 @@ exhaust a 2-core, 24 GB machine.
 | cameras | 1 000 | cameras of one rig |
 | rows | 200 000 000 | rows of one frame table or split file |
 | bytes_per_row | 8 | the fewest bytes a Parquet row may take: a footer claiming more rows than that is refused |
+| model_bytes | 256 MiB | one model file of `lsi train` (the default head is about 11 MB) |
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ DEFAULTS: dict[str, int] = {
     "cameras": 1_000,
     "rows": 200_000_000,
     "bytes_per_row": 8,
+    "model_bytes": 256 << 20,
 }
 
 

@@ -5,7 +5,6 @@ carved from them by location (never from test), the fit and its refit (``torch.f
 from __future__ import annotations
 
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -165,21 +164,12 @@ def save_model(path: str | Path, result: TrainResult, overwrite: bool = False) -
 
 
 def load_model(path: str | Path) -> TrainResult:
-    path = Path(path)
-    if not path.is_file():
-        raise LsiError(f"{path}: no such model file (make one with 'lsi train')")
-    try:
-        with warnings.catch_warnings():  # torch warns about foreign files; the error below says it once
-            warnings.simplefilter("ignore")
-            blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises many kinds for a file that is not one of its own
-        raise LsiError(f"{path}: not a model written by 'lsi train' ({type(e).__name__})") from None
-    meta = blob.get("meta", {}) if isinstance(blob, dict) else {}
-    if meta.get("format") != MODEL_FORMAT:
-        raise LsiError(f"{path}: expected a model of format {MODEL_FORMAT}, found {meta.get('format')!r}")
-    cfg = TrainConfig.from_dict(meta["config"])
+    """A model file, checked as data (``torch.model_file``) before anything of it is used."""
+    from lsi_tools.torch.model_file import read_model_file
+
+    meta, cfg, state = read_model_file(path, MODEL_FORMAT)
     model = build_model(cfg.model)
-    model.load_state_dict(blob["state_dict"])
+    model.load_state_dict(state)
     model.eval()
     return TrainResult(model, meta)
 
