@@ -8,11 +8,26 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
-import os
+import tempfile
 from pathlib import Path
 
 from lsi_tools.cli._console import out, progress, say
-from lsi_tools.core.values import fraction, int_in, non_negative_float, path_arg, positive_float, safe_name
+from lsi_tools.core.values import float_in, fraction, int_in, path_arg, safe_name
+
+
+def learning_rate_arg(text: str) -> float:
+    """--lr: a finite number in (0, 10]; Adam with a rate past 10 only diverges, and 0 never moves."""
+    v = float_in(0.0, 10.0)(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0 and at most 10, got {text!r}")
+    return v
+
+
+def region_arg(text: str) -> float:
+    v = float_in(0.0, 1e9)(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0 and at most 1e9 (metres), got {text!r}")
+    return v
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,16 +42,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int_in(1, 100_000), default=100,
                    help="most epochs of the selection run (default 100; --patience stops it earlier)")
     p.add_argument("--batch-size", type=int_in(1, 65_536), default=32)
-    p.add_argument("--lr", type=positive_float, default=3e-3, help="peak learning rate (default 3e-3)")
+    p.add_argument("--lr", type=learning_rate_arg, default=3e-3, help="peak learning rate, in (0, 10] (default 3e-3)")
     p.add_argument("--schedule", choices=["cosine", "constant"], default="cosine",
                    help="learning rate over the epochs: a half cosine from --lr to 0 (default), or constant")
-    p.add_argument("--beta", type=non_negative_float, default=0.3,
+    p.add_argument("--beta", type=float_in(0.0, 1e6), default=0.3,
                    help="quaternion weight in the loss, positions in spreads of the training centres (default 0.3)")
     p.add_argument("--views", type=int_in(1, 64), default=4, help="cached crops per training image (default 4)")
     p.add_argument("--val-fraction", type=fraction, default=0.15, help="share of training locations to validate on")
-    p.add_argument("--val-min-gap", type=non_negative_float, default=None,
+    p.add_argument("--val-min-gap", type=float_in(0.0, 1e9), default=None,
                    help="metres between fit and validation locations (default: the split's --min-gap)")
-    p.add_argument("--val-region-size", type=positive_float, default=None,
+    p.add_argument("--val-region-size", type=region_arg, default=None,
                    help="size (m) of the validation regions (default: the split's region size)")
     p.add_argument("--val-mode", choices=["auto", "random", "spatial"], default="auto",
                    help="how validation is carved from train: auto = spatial for a spatial split, random by "
@@ -93,6 +108,7 @@ def run_train(args: argparse.Namespace) -> int:
     if path.exists() and not args.overwrite:
         raise OutputExistsError(path)
     _writable_file(path)
+    _writable_folder(args.out / "cache" / "features")  # the features are cached before training starts
     cfg = TrainConfig(model=ModelConfig(head=args.head), epochs=args.epochs, batch_size=args.batch_size,
                       lr=args.lr, beta=args.beta, views=args.views, val_fraction=args.val_fraction,
                       val_min_gap=args.val_min_gap, val_region_size=args.val_region_size, seed=args.seed,
@@ -139,11 +155,24 @@ def _writable_file(path: Path) -> None:
 
     if path.is_dir():
         raise LsiError(f"{path}: is a folder; expected a file to write")
-    parent = next((p for p in [path.parent, *path.parent.parents] if p.exists()), Path("."))
+    _writable_folder(path.parent, path)
+
+
+def _writable_folder(folder: Path, target: Path | None = None) -> None:
+    """Refuse, before any work, a folder that cannot be made or written: its nearest existing ancestor must be
+    a folder in which a file can be created (a nameless temporary file is opened there: permission bits
+    say nothing for root, and nothing about a read-only mount)."""
+    from lsi_tools.core.errors import LsiError
+
+    target = target or folder
+    parent = next((p for p in [folder, *folder.parents] if p.exists() or p.is_symlink()), Path("."))
     if not parent.is_dir():
-        raise LsiError(f"{path}: cannot be written: {parent} is a file, not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise LsiError(f"{path}: cannot be written: {parent} is not writable (read-only or no permission)")
+        raise LsiError(f"{target}: cannot be written: {parent} is a file, not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as e:
+        raise LsiError(f"{target}: cannot be written: {parent} is not writable ({e.strerror or e})") from None
 
 
 def _check_reports(args: argparse.Namespace) -> None:
@@ -195,7 +224,20 @@ def run_evaluate(args: argparse.Namespace) -> int:
     path = args.json or args.model.with_suffix(".eval.json")
     if path.exists() and not args.overwrite:
         raise OutputExistsError(path)
+    if not args.no_control and args.control is None:  # the derived name must be one, before anything is loaded
+        try:
+            safe_name(f"{args.split}-control")
+        except argparse.ArgumentTypeError as e:
+            raise UsageError(f"--split: its control split's name ('{args.split[:30]}...-control') is not usable "
+                             f"({e}); give one with --control, or use --no-control") from None
     _writable_file(path)
+    _writable_folder(args.out / "cache" / "features")
+    if not args.no_control:
+        _writable_folder(args.out / "splits")
+        if args.control_model is None:
+            _writable_folder(args.model.parent)
+        else:
+            _writable_file(args.control_model)
     _check_reports(args)
     if args.control_report is not None and args.no_control:
         raise UsageError("--control-report needs the control split (drop --no-control)")

@@ -172,7 +172,22 @@ class _Run:
     def epoch(self, epoch: int) -> float:
         for group in self.opt.param_groups:  # the schedule runs over cfg.epochs, so a refit for fewer epochs
             group["lr"] = learning_rate(self.cfg, epoch)  # sees exactly the rates the selection run saw
-        return _epoch(self.model, self.opt, self.feats, self.t, self.q, self.cfg, self.gen)
+        loss = _epoch(self.model, self.opt, self.feats, self.t, self.q, self.cfg, self.gen)
+        check_finite(self.model, loss, epoch)
+        return loss
+
+
+class TrainingDiverged(LsiError):
+    pass
+
+
+def check_finite(model: torch.nn.Module, loss: float, epoch: int) -> None:
+    """A run whose loss or weights stopped being finite cannot recover (every later step is NaN too): stop
+    it now, so no NaN model is saved and no more epochs are spent."""
+    if math.isfinite(loss) and all(bool(torch.isfinite(p).all()) for p in model.parameters()):
+        return
+    what = f"loss {loss:.4g}, weights not finite" if math.isfinite(loss) else f"loss {loss}"
+    raise TrainingDiverged(f"training diverged at epoch {epoch + 1} ({what}); try a smaller --lr")
 
 
 def _fit(feats: np.ndarray, q: np.ndarray, t: np.ndarray, val_feats: np.ndarray | None, val_q: np.ndarray | None,
@@ -309,5 +324,5 @@ class RefitBeside:
         self.child.close()
 
 
-__all__ = ["TrainConfig", "denormalise", "fit", "learning_rate", "normalise", "parallel_default", "predict",
+__all__ = ["TrainConfig", "TrainingDiverged", "check_finite", "denormalise", "fit", "learning_rate", "normalise", "parallel_default", "predict",
            "refit_beside", "selection_score"]
