@@ -4,7 +4,12 @@ upright, downscaled (optionally undistorted) images for training."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import os
+import sys
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from lsi_tools.cli._console import out, progress
@@ -42,6 +47,35 @@ def _quiet_ray() -> None:
             handler.setLevel(logging.ERROR)
 
 
+@contextlib.contextmanager
+def native_stderr_kept_apart() -> Iterator[None]:
+    """libpng and libjpeg print their complaints to file descriptor 2 themselves (a damaged image is then
+    refused by lsi in one line of its own): while images are decoded, descriptor 2 goes to a temporary file
+    that is dropped, and Python's sys.stderr (progress, errors) to a copy of the real one."""
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr at all: nothing to keep apart
+        yield
+        return
+    old_stream = sys.stderr
+    with tempfile.TemporaryFile() as sink:
+        try:
+            sys.stderr.flush()
+            sys.stderr = os.fdopen(os.dup(saved), "w", buffering=1, encoding=getattr(old_stream, "encoding", None)
+                                   or "utf-8", errors="backslashreplace")
+            os.dup2(sink.fileno(), 2)
+            yield
+        finally:
+            with contextlib.suppress(OSError, ValueError):
+                sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            if sys.stderr is not old_stream:
+                with contextlib.suppress(OSError, ValueError):
+                    sys.stderr.close()
+                sys.stderr = old_stream
+
+
 def run(args: argparse.Namespace) -> int:
     from lsi_tools.core.checked import open_dataset
     from lsi_tools.core.errors import UsageError
@@ -53,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         _quiet_ray()
     frames = open_dataset(args.out).frames
     n = frames.num_rows - frames.column("image_path").null_count
-    with progress(args, "caching images", total=n) as tick:
+    with native_stderr_kept_apart(), progress(args, "caching images", total=n) as tick:
         res = prepare(args.out, args.size, args.workers, on_done=tick, undistort=args.undistort,
                       engine=args.engine, ray_address=args.ray_address)
     if not args.quiet:

@@ -2,8 +2,9 @@
 
 Layout: ``OUT/cache/images-<size>/<image_path>.png``, one lossless PNG per frame image, already turned
 upright and scaled so the shorter side is ``size``, plus ``cache.json`` (size, count, what it holds). Each
-file is written to a temporary name and renamed, so an interrupted run leaves only whole files and the
-next run skips them (resumable). OpenCV releases the GIL while decoding, so threads give real parallelism.
+file is written to a temporary name and renamed, so an interrupted or failed run leaves only whole files;
+the next run keeps each file that checks out (``prepare_work.cached_ok``: every PNG chunk's CRC, IEND, the
+size) and renders only the others, so it is resumable and a damaged file is redone. OpenCV releases the GIL while decoding, so threads give real parallelism.
 
 ``undistort=True`` writes ``OUT/cache/images-<size>-undistorted/`` instead: each image is first resampled to
 an ideal pinhole camera (``lsi_tools.torch.undistort``), and ``intrinsics.parquet`` there records, per
@@ -16,11 +17,14 @@ same checks first and the same per-image function, so they write the same bytes.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import re
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +40,7 @@ from lsi_tools.core.io import FRAMES
 from lsi_tools.torch.prepare_work import (
     CACHE,
     WORK_COLUMNS,
+    DecodeBudget,
     cache_dir,
     cached_path,
     jobs_of,
@@ -116,6 +121,7 @@ def prepare(root: str | Path, size: int = 256, workers: int | None = None,
     jobs = jobs_of(root, frames.select(WORK_COLUMNS), size, undistort)  # every path checked before any work
     out = cache_dir(root, size, undistort)
     out.mkdir(parents=True, exist_ok=True)
+    remove_dead_temporaries(out)  # a run killed with -9 leaves its half-written temporaries behind
     n_workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
     if engine == "ray":
         from lsi_tools.torch.prepare_ray import prepare_with_ray
@@ -123,15 +129,56 @@ def prepare(root: str | Path, size: int = 256, workers: int | None = None,
         del jobs  # the workers make their own from the rows Ray Data reads
         written = prepare_with_ray(root, size, undistort, ray_address, workers, frames.num_rows, on_done)
     else:
-        written = 0
-        with ThreadPoolExecutor(n_workers) as pool:
-            for did in pool.map(write_one, jobs):
-                written += int(did)
-                if on_done is not None:
-                    on_done(1)
+        written = _run_local(jobs, n_workers, on_done)
     total = frames.num_rows - frames.column("image_path").null_count
     _write_index(out, frames, size, total, undistort)
     return PrepareResult(out, written, total - written, total)
+
+
+def _run_local(jobs: list[Any], n_workers: int, on_done: Callable[[int], None] | None) -> int:
+    """The jobs on ``n_workers`` threads sharing one DecodeBudget; on the first failure the jobs not started
+    are dropped (the files written so far are whole, and a rerun keeps them)."""
+    budget = DecodeBudget()
+    written = 0
+    pool = ThreadPoolExecutor(n_workers)
+    try:
+        for did in pool.map(partial(write_one, budget=budget), jobs):
+            written += int(did)
+            if on_done is not None:
+                on_done(1)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    return written
+
+
+def remove_dead_temporaries(folder: Path) -> int:
+    """Remove ``.NAME.tmp-PID-XXXXXXXX`` files (``core.atomic``'s temporaries) under ``folder`` whose writer
+    process no longer runs; one walk of the folder. Returns how many."""
+    n = 0
+    for here, _dirs, files in os.walk(folder):
+        for name in files:
+            m = _TMP.search(name)
+            if m is None or not name.startswith(".") or _running(int(m.group(1))):
+                continue
+            with contextlib.suppress(OSError):
+                os.unlink(os.path.join(here, name))
+                n += 1
+    return n
+
+
+_TMP = re.compile(r"\.tmp-(\d+)-[0-9a-f]{8}$")
+
+
+def _running(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _write_index(out: Path, frames: pa.Table, size: int, total: int, undistort: bool) -> None:
@@ -143,7 +190,8 @@ def _write_index(out: Path, frames: pa.Table, size: int, total: int, undistort: 
         index.update(undistorted=True, intrinsics=INTRINSICS, new_camera=NEW_CAMERA)
         with atomic_file(out / INTRINSICS) as tmp:
             pq.write_table(pinhole_table(frames), tmp)
-    (out / INDEX).write_text(json.dumps(index, indent=2) + "\n")
+    with atomic_file(out / INDEX) as tmp:
+        tmp.write_text(json.dumps(index, indent=2) + "\n")
 
 
 def cached_intrinsics(root: str | Path, size: int, image_ids: Any) -> np.ndarray:

@@ -1,9 +1,23 @@
 """The per-image work of ``lsi prepare``, shared by its engines: where cached files live, the jobs of a
-block of frame rows, and the function that renders one cached PNG (see ``prepare`` for the layout)."""
+block of frame rows, and the function that renders one cached PNG (see ``prepare`` for the layout).
+
+Every cached file is checkable on its own: a PNG carries a CRC-32 per chunk, so a file is kept on a rerun only
+when its chunks all check out, it ends with IEND and its shorter side is the cache's size (``cached_ok``);
+anything else (truncated, damaged, of another size) is rendered again. Before an image is decoded its header
+gives its size: more pixels than limit ``pixels`` is refused, and the pixels decoded at once by all threads
+stay within one such image (``DecodeBudget``), so the memory of a run does not grow with its workers.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import os
+import struct
+import threading
+import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -13,7 +27,9 @@ import pyarrow as pa
 from lsi_tools.core.atomic import atomic_file
 from lsi_tools.core.checks import path_escapes
 from lsi_tools.core.errors import LsiError, SourceLayoutError
+from lsi_tools.core.imagesize import image_size
 from lsi_tools.core.io import FRAMES
+from lsi_tools.core.limits import check_pixels, limit
 
 CACHE = "cache"
 # the frame columns the per-image work reads (the Ray engine reads only these)
@@ -24,9 +40,25 @@ def cache_dir(root: str | Path, size: int, undistorted: bool = False) -> Path:
     return Path(root) / CACHE / (f"images-{int(size)}" + ("-undistorted" if undistorted else ""))
 
 
+NAME_MAX = 255  # bytes of one file name on the file systems lsi writes to
+_KEEP = 200     # bytes of a long name kept before its hash
+
+
+def cache_name(name: str) -> str:
+    """The cached file's name for an image file named ``name``: ``name + '.png'``, or, when that would pass
+    NAME_MAX bytes, the name's first 200 bytes (cut at a character) + '~' + 16 hex digits of its SHA-256 + '.png'
+    (222 bytes at most; distinct long names stay distinct)."""
+    raw = name.encode("utf-8", "surrogateescape")
+    if len(raw) + 4 <= NAME_MAX:
+        return f"{name}.png"
+    head = raw[:_KEEP].decode("utf-8", "ignore")  # 'ignore' drops a character cut in half
+    return f"{head}~{hashlib.sha256(raw).hexdigest()[:16]}.png"
+
+
 def cached_path(root: str | Path, size: int, image_path: str, undistorted: bool = False) -> Path:
     """Where the cached copy of ``image_path`` (relative to the dataset folder) lives."""
-    return cache_dir(root, size, undistorted) / f"{image_path}.png"
+    rel = Path(image_path)
+    return cache_dir(root, size, undistorted) / rel.parent / cache_name(rel.name)
 
 
 def relative_inside(rel: str, where: Path, image_id: str) -> str:
@@ -67,12 +99,98 @@ def render(src: Path, size: int, turns: int, wh: tuple[int, int] | None,
     return bytes(buf.tobytes())
 
 
-def write_one(job: Job) -> bool:
-    """Write one cached image unless it is there already; True if written."""
-    src, dest, size, turns, wh, camera = job
-    if dest.is_file():
+class DecodeBudget:
+    """Pixels being decoded at once by all threads, at most ``capacity`` (one image of limit ``pixels``): a
+    thread whose image does not fit waits until others are done. A larger image alone takes it all."""
+
+    def __init__(self, capacity: int | None = None) -> None:
+        self.capacity = capacity or limit("pixels")
+        self.free = self.capacity
+        self._cond = threading.Condition()
+
+    @contextmanager
+    def hold(self, pixels: int) -> Iterator[None]:
+        need = max(1, min(int(pixels), self.capacity))
+        with self._cond:
+            self._cond.wait_for(lambda: self.free >= need)
+            self.free -= need
+        try:
+            yield
+        finally:
+            with self._cond:
+                self.free += need
+                self._cond.notify_all()
+
+
+def cached_ok(path: Path, size: int) -> bool:
+    """Whether ``path`` is a whole PNG (every chunk's CRC right, IEND last) whose shorter side is ``size``."""
+    try:
+        data = path.read_bytes()
+    except OSError:
         return False
-    data = render(src, size, turns, wh, camera)
+    if data[:8] != b"\x89PNG\r\n\x1a\n" or data[12:16] != b"IHDR" or len(data) < 33:
+        return False
+    w, h = struct.unpack(">II", data[16:24])
+    return min(w, h) == size and _png_whole(data)
+
+
+def check_whole(src: Path) -> None:
+    """Refuse a source image that was cut short or damaged, before the decoder sees it (libjpeg would fill a
+    truncated JPEG with grey and libpng would print its complaint to the terminal): a PNG's chunks must all
+    check out; a JPEG must end its last scan with an EOI marker (0xFFD9 cannot occur inside coded data)."""
+    try:
+        data = src.read_bytes()
+    except OSError as e:
+        raise SourceLayoutError(src, None, "a readable image file", e.strerror or str(e)) from None
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        if not _png_whole(data):
+            raise SourceLayoutError(src, None, "a whole PNG (each chunk's CRC right, IEND last)",
+                                    "a truncated or damaged file")
+    elif data[:2] == b"\xff\xd8" and data.rfind(b"\xff\xd9") < data.rfind(b"\xff\xda"):
+        raise SourceLayoutError(src, None, "a whole JPEG (an end-of-image marker after its last scan)",
+                                "a truncated file")
+
+
+def _png_whole(data: bytes) -> bool:
+    at, end = 8, len(data)
+    while at + 12 <= end:
+        (n,) = struct.unpack(">I", data[at:at + 4])
+        stop = at + 12 + n
+        if stop > end or zlib.crc32(data[at + 4:at + 8 + n]) != struct.unpack(">I", data[stop - 4:stop])[0]:
+            return False
+        if data[at + 4:at + 8] == b"IEND":
+            return stop == end
+        at = stop
+    return False
+
+
+def _decoded_pixels(src: Path, w: int, h: int, size: int) -> int:
+    """Pixels the decoder holds for this image: JPEG decodes at 1/f scale (``decode.reduction_factor``)."""
+    from lsi_tools.torch.decode import reduction_factor
+
+    with open(src, "rb") as f:
+        jpeg = f.read(2) == b"\xff\xd8"
+    f_ = reduction_factor(w, h, size) if jpeg else 1
+    return -(-w // f_) * -(-h // f_)
+
+
+def write_one(job: Job, budget: DecodeBudget | None = None) -> bool:
+    """Write one cached image unless a whole one is there already; True if written. The header is read and
+    checked (limit ``pixels``) before decoding; a decoder's own error becomes one SourceLayoutError."""
+    src, dest, size, turns, wh, camera = job
+    if dest.is_file() and cached_ok(dest, size):
+        return False
+    w, h = image_size(src)
+    check_pixels(src, w, h)
+    check_whole(src)
+    with budget.hold(_decoded_pixels(src, w, h, size)) if budget is not None else contextlib.nullcontext():
+        try:
+            data = render(src, size, turns, wh, camera)
+        except cv2.error as e:
+            why = " ".join(str(e).split())[-120:]
+            raise SourceLayoutError(src, None, "an image OpenCV can decode (JPEG or PNG)", why) from None
+        except MemoryError:
+            raise SourceLayoutError(src, None, "an image that fits in memory when decoded", f"{w}x{h}") from None
     with atomic_file(dest) as tmp:
         tmp.write_bytes(data)
     return True
