@@ -324,5 +324,6 @@ class RefitBeside:
         self.child.close()
 
 
-__all__ = ["TrainConfig", "TrainingDiverged", "check_finite", "denormalise", "fit", "learning_rate", "normalise", "parallel_default", "predict",
+__all__ = ["TrainConfig", "TrainingDiverged", "check_finite", "denormalise", "fit", "learning_rate", "normalise",
+           "parallel_default", "predict",
            "refit_beside", "selection_score"]

@@ -4,7 +4,8 @@ Layout: ``OUT/cache/images-<size>/<image_path>.png``, one lossless PNG per frame
 upright and scaled so the shorter side is ``size``, plus ``cache.json`` (size, count, what it holds). Each
 file is written to a temporary name and renamed, so an interrupted or failed run leaves only whole files;
 the next run keeps each file that checks out (``prepare_work.cached_ok``: every PNG chunk's CRC, IEND, the
-size) and renders only the others, so it is resumable and a damaged file is redone. OpenCV releases the GIL while decoding, so threads give real parallelism.
+size) and renders only the others, so it is resumable and a damaged file is redone. OpenCV releases the GIL
+while decoding, so threads give real parallelism.
 
 ``undistort=True`` writes ``OUT/cache/images-<size>-undistorted/`` instead: each image is first resampled to
 an ideal pinhole camera (``lsi_tools.torch.undistort``), and ``intrinsics.parquet`` there records, per

@@ -82,11 +82,13 @@ def test_pixel_bombs_are_refused_from_the_header(tmp_path, bomb):
                                     "empty"])
 def test_a_broken_image_is_one_line_without_decoder_chatter(tmp_path, damage):
     ext = ".jpg" if "jpeg" in damage else ".png"
-    root = image_dataset(tmp_path, ["train"] * 3, h=40, w=48, ext=ext, images=[smooth_image(40, 48, i) for i in range(3)])
+    root = image_dataset(tmp_path, ["train"] * 3, h=40, w=48, ext=ext,
+                         images=[smooth_image(40, 48, i) for i in range(3)])
     victim = root / "images" / f"00001{ext}"
     good = victim.read_bytes()
     bad = {"truncated jpeg": good[: len(good) // 2], "truncated png": good[: len(good) // 2],
-           "garbage png": good[:33] + _chunk(b"IDAT", os.urandom(3000)) + _chunk(b"IEND", b""), "crc png": good[:40] + bytes([good[40] ^ 1]) + good[41:],
+           "garbage png": good[:33] + _chunk(b"IDAT", os.urandom(3000)) + _chunk(b"IEND", b""),
+           "crc png": good[:40] + bytes([good[40] ^ 1]) + good[41:],
            "not an image": b"GIF89a" + b"\0" * 100, "empty": b""}[damage]
     victim.write_bytes(bad)
     res = run_cli("prepare", root, "--workers", "2", "-q")
