@@ -30,7 +30,7 @@ from lsi_tools.core.checked import open_dataset, open_split
 from lsi_tools.core.errors import LsiError
 from lsi_tools.core.schema import column_array, pose_arrays
 from lsi_tools.torch.dataset import select_split
-from lsi_tools.torch.features import cached_features, load_backbone
+from lsi_tools.torch.features import FEATURE_DIM, cached_features, load_backbone
 from lsi_tools.torch.train import TrainConfig, load_model, predict
 
 METHODS = ("regressor", "retrieval", "sift", "oracle", "mean")
@@ -160,7 +160,7 @@ def evaluate(root: str | Path, split_name: str, model_path: str | Path,
     if meta["split"] != split_name:
         raise LsiError(f"{model_path}: trained on split {meta['split']!r}; testing it on {split_name!r} could "
                        "count its training images as test images")
-    cfg = TrainConfig.from_dict(meta["config"])
+    cfg = evaluable_config(model_path, meta)
     ds = open_dataset(root)
     frames = ds.frames
     split_table, _ = open_split(ds, split_name)
@@ -226,6 +226,16 @@ def evaluate(root: str | Path, split_name: str, model_path: str | Path,
             "per_image": {"image_id": [str(i) for i in ids[rows_te]],
                           "nearest_train_m": np.round(dist_m, 4).tolist(), "methods": per_image},
             "half_turns": half, **extra}
+
+
+def evaluable_config(model_path: str | Path, meta: dict[str, Any]) -> TrainConfig:
+    """The model's config, if its head reads the backbone's features (a library user may train a head on
+    other features: it loads, but neither it nor a control trained like it can be evaluated here)."""
+    cfg = TrainConfig.from_dict(meta["config"])
+    if cfg.model.in_dim != FEATURE_DIM:
+        raise LsiError(f"{model_path}: meta['config']['model']['in_dim']: expected {FEATURE_DIM} (the backbone's "
+                       f"feature size), found {cfg.model.in_dim}")
+    return cfg
 
 
 def _finite(v: np.ndarray, ok: np.ndarray) -> list[float | None]:

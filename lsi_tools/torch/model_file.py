@@ -24,7 +24,6 @@ from lsi_tools.core.limits import limit, refusal
 from lsi_tools.torch.fit import TrainConfig
 from lsi_tools.torch.model import ModelConfig, build_model
 
-FEATURE_DIM = 1280  # the backbone's feature size: a head built for another cannot read the cached features
 HEADS = ("lstm", "linear")
 MAX_MEMBERS = 10_000  # a model has a few dozen tensors; torch writes one zip member per storage
 
@@ -39,7 +38,7 @@ def _float(lo: float, hi: float, lo_open: bool = False) -> tuple[str, float, flo
 
 # key -> (kind, bounds...) or a tuple of allowed strings; a None default means the value may be None.
 MODEL_RULES: dict[str, Any] = {
-    "head": HEADS, "in_dim": _int(FEATURE_DIM, FEATURE_DIM), "fc": _int(1, 1 << 16), "rows": _int(1, 1 << 16),
+    "head": HEADS, "in_dim": _int(1, 1 << 16), "fc": _int(1, 1 << 16), "rows": _int(1, 1 << 16),
     "cols": _int(1, 1 << 16), "hidden": _int(1, 1 << 12), "dropout": ("float", 0.0, 1.0, False),
 }
 TRAIN_RULES: dict[str, Any] = {
@@ -124,12 +123,12 @@ def _check_meta(path: Path, meta: Any, format_name: str) -> None:
     if not isinstance(meta, dict):
         raise _refuse(path, "meta", "a mapping", _kind(meta))
     if meta.get("format") != format_name:
-        raise _refuse(path, "meta['format']", format_name, repr(meta.get("format")))
+        raise _refuse(path, "meta['format']", f"a model of format {format_name}", repr(meta.get("format")))
     split = meta.get("split")
     if not isinstance(split, str) or not split or len(split.encode("utf-8", "replace")) > 255:
         raise _refuse(path, "meta['split']", "a split name", split if split is not None else "none")
-    ids = meta.get("train_image_ids")
-    if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+    ids = meta.get("train_image_ids")  # none: evaluate refuses it with its own reason
+    if ids is not None and (not isinstance(ids, list) or not all(isinstance(i, str) for i in ids)):
         raise _refuse(path, "meta['train_image_ids']", "a list of image ids",
                       _kind(ids) if not isinstance(ids, list) else "a list holding other values")
     _check_stats(path, meta.get("stats"))
@@ -194,8 +193,8 @@ def _check_archive(path: Path) -> None:
         with zipfile.ZipFile(path) as z:
             members = z.infolist()
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
-        raise _refuse(path, "the file", "a model written by 'lsi train' (a torch zip archive)",
-                      type(e).__name__) from None
+        raise LsiError(f"{path}: not a model written by 'lsi train' (not a torch zip archive: "
+                       f"{type(e).__name__})") from None
     if len(members) > MAX_MEMBERS:
         raise _refuse(path, "the archive", f"at most {MAX_MEMBERS:,} members", f"{len(members):,}")
     for m in members:  # torch stores every member as is; a compressed one could expand without bound
@@ -216,11 +215,13 @@ def read_model_file(path: str | Path, format_name: str) -> tuple[dict[str, Any],
             blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises many kinds for a file that is not one of its own
         raise LsiError(f"{path}: not a model written by 'lsi train' ({type(e).__name__})") from None
-    if not isinstance(blob, dict) or not {"meta", "state_dict"} <= set(blob):
+    if not isinstance(blob, dict) or "meta" not in blob:
         raise _refuse(path, "the top level", "a mapping with 'meta' and 'state_dict'",
                       _kind(blob) if not isinstance(blob, dict) else f"keys {sorted(map(str, blob))[:6]}")
     meta = blob["meta"]
     _check_meta(path, meta, format_name)
+    if "state_dict" not in blob:
+        raise _refuse(path, "the top level", "a mapping with 'meta' and 'state_dict'", "no 'state_dict'")
     if "config" not in meta:
         raise _refuse(path, "meta['config']", "a mapping", "none (missing)")
     cfg = check_config(path, meta["config"])

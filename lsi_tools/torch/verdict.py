@@ -75,9 +75,9 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
     a worker process (``lsi_tools.torch.worker``, its refit in one more beside it) while the first split is
     evaluated (its SIFT baseline is the long part), after its features were computed here.
     Returns {"split", "control", "splits", "interpretation"}."""
-    from lsi_tools.torch.evaluate import METHODS, STRUCTURE, evaluate, structure_run
+    from lsi_tools.torch.evaluate import METHODS, STRUCTURE, evaluable_config, evaluate, structure_run
     from lsi_tools.torch.features import cached_features, load_backbone
-    from lsi_tools.torch.train import TrainConfig, load_model, parallel_default, save_model, train_regressor
+    from lsi_tools.torch.train import load_model, parallel_default, save_model, train_regressor
     from lsi_tools.torch.worker import Child
 
     methods = methods or METHODS
@@ -85,7 +85,7 @@ def evaluate_with_control(root: str | Path, split_name: str, model_path: str | P
     cname, cpath, job = None, None, None
     if use_control:
         cname = ensure_control(root, split_name, control)
-        cfg = TrainConfig.from_dict(load_model(model_path).meta["config"])
+        cfg = evaluable_config(model_path, load_model(model_path).meta)
         cpath = Path(control_model) if control_model else Path(model_path).with_name(f"{cname}-{cfg.model.head}.pt")
         if overwrite or not cpath.exists():
             feats_kw = {k: v for k, v in kw.items() if k in ("backbone", "on_image")}

@@ -61,7 +61,7 @@ MUTATIONS = {
     "crop past size": (("meta", "config", "crop"), 4000, "meta['config']['crop']"),
     "huge fc": (("meta", "config", "model", "fc"), 10**12, "meta['config']['model']['fc']"),
     "rows x cols not fc": (("meta", "config", "model", "rows"), 5, "rows * cols"),
-    "other feature size": (("meta", "config", "model", "in_dim"), 64, "meta['config']['model']['in_dim']"),
+    "other feature size": (("meta", "config", "model", "in_dim"), 64, "state['fc.0.weight']: expected shape (32, 64)"),
     "no stats": (("meta", "stats"), _DROP, "meta['stats']"),
     "zero scale": (("meta", "stats", "scale"), 0.0, "meta['stats']['scale']"),
     "nan mean": (("meta", "stats", "t_mean"), [float("nan"), 0.0, 0.0], "meta['stats']['t_mean']"),
@@ -127,6 +127,12 @@ def test_a_top_level_list_and_a_self_consistent_wrong_head_are_refused(trained, 
     bad["meta"]["config"]["model"]["head"] = "linear"
     torch.save(bad, path)
     _one_line(*_evaluate(root, path, capsys), "list.pt", "state['", "linear head")
+    # a head for 16-value features, weights and config agreeing: it loads, but cannot read this backbone's
+    bad = copy.deepcopy(blob)
+    bad["meta"]["config"]["model"]["in_dim"] = 16
+    bad["state_dict"]["fc.0.weight"] = bad["state_dict"]["fc.0.weight"][:, :16].clone()
+    torch.save(bad, path)
+    _one_line(*_evaluate(root, path, capsys), "list.pt", "meta['config']['model']['in_dim']: expected 1280")
 
 
 def test_archives_that_are_not_what_torch_writes_are_refused_before_loading(trained, tmp_path, capsys):
