@@ -21,7 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Decode every frame image once (reduced-size JPEG decoding), turn it "
                        "upright and scale its shorter side to --size; writes OUT/cache/images-SIZE/. "
                        "A cached file already there is kept when it checks out (a whole PNG of the right "
-                       "size) and made again otherwise, so an interrupted or failed run resumes. Needs the [torch] extra.")
+                       "size) and made again otherwise, so an interrupted or failed run resumes. "
+                       "Needs the [torch] extra.")
     p.add_argument("out", metavar="OUT", type=Path, help="dataset folder")
     p.add_argument("--size", type=int_in(4, 8192), default=256, help="shorter side of the cached images (default 256)")
     p.add_argument("--workers", type=int_in(1, 256), default=None,
