@@ -235,7 +235,7 @@ def test_missing_or_dangling_image_is_one_error_and_opencv_prints_nothing(tmp_pa
         with pytest.raises(SourceLayoutError, match="found no such file"):
             read_rgb(tmp_path / name, 256, (320, 240))
     (tmp_path / "junk.jpg").write_bytes(b"not a jpeg at all")
-    with pytest.raises(SourceLayoutError, match="undecodable data"):
+    with pytest.raises(SourceLayoutError, match="undecodable data|expected a JPEG or PNG file"):
         read_rgb(tmp_path / "junk.jpg", None)
     out, err = capfd.readouterr()
     assert "dangling.jpg" not in err and "absent.jpg" not in err  # OpenCV printed no warning of its own

@@ -16,6 +16,7 @@ import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.imagesize import image_size
+from lsi_tools.core.limits import check_pixels
 
 _FLAGS = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
           8: cv2.IMREAD_REDUCED_COLOR_8}
@@ -46,11 +47,17 @@ def read_rgb(path: str | Path, short_side: int | None = None, size: tuple[int, i
     path = Path(path)
     if not path.is_file():  # (OpenCV would print a warning of its own before returning nothing)
         raise SourceLayoutError(path, None, "an image OpenCV can decode (JPEG or PNG)", "no such file")
+    hw, hh = image_size(path)  # the header, never the table, says how much a decode takes: checked first
+    check_pixels(path, hw, hh)
     factor = 1
     if short_side is not None:
-        w, h = size if size is not None else image_size(path)
+        w, h = size if size is not None else (hw, hh)
         factor = reduction_factor(w, h, short_side)
-    bgr = cv2.imread(str(path), _FLAGS[factor])
+    try:
+        bgr = cv2.imread(str(path), _FLAGS[factor])
+    except cv2.error as e:
+        why = " ".join(str(e).split())[-120:]
+        raise SourceLayoutError(path, None, "an image OpenCV can decode (JPEG or PNG)", why) from None
     if bgr is None:
         raise SourceLayoutError(path, None, "an image OpenCV can decode (JPEG or PNG)", "undecodable data")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
