@@ -18,6 +18,7 @@ exhaust a 2-core, 24 GB machine.
 | rows | 200 000 000 | rows of one frame table or split file |
 | bytes_per_row | 1 | the fewest bytes of file per Parquet row (frames, splits): lsi's tightest tables take 5.8 |
 | yaml_nodes | 200 000 | values (scalars, lists, mappings) of one YAML or JSON rig / configuration file |
+| model_bytes | 256 MiB | one model file of `lsi train` (the default head is about 11 MB) |
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ DEFAULTS: dict[str, int] = {
     "rows": 200_000_000,
     "bytes_per_row": 1,
     "yaml_nodes": 200_000,  # a 1000-camera rig holds about 40 000; counted while the file is read
+    "model_bytes": 256 << 20,
 }
 
 
