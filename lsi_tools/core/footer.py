@@ -31,6 +31,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from lsi_tools.core import pages
 from lsi_tools.core.errors import LsiError, SourceLayoutError
 from lsi_tools.core.limits import limit, refusal
 
@@ -50,8 +51,9 @@ def _refuse(path: Path, expected: str, found: str) -> SourceLayoutError:
     return SourceLayoutError(path, None, f"a Parquet file with {expected}", found)
 
 
-def check_ends(path: Path) -> int:
-    """The file's size, after its magic bytes and footer length are checked (before pyarrow parses it)."""
+def check_ends(path: Path) -> tuple[int, int]:
+    """The file's size and its footer's, after its magic bytes and footer length are checked (before pyarrow
+    parses it)."""
     size = os.stat(path).st_size
     with open(path, "rb") as f:
         head = f.read(4)
@@ -65,7 +67,7 @@ def check_ends(path: Path) -> int:
                                                                 f"{size:,}")
     if footer > MAX_FOOTER_BYTES:
         raise _refuse(path, f"a footer of at most {MAX_FOOTER_BYTES:,} bytes", f"{footer:,} bytes")
-    return size
+    return size, footer
 
 
 def _depth(t: pa.DataType) -> int:
@@ -134,15 +136,54 @@ def check_footer(path: Path, pf: pq.ParquetFile, size: int, max_rows: int | None
     check_chunks(path, md, size)
 
 
+class CheckedParquetFile(pq.ParquetFile):
+    """A ``pq.ParquetFile`` whose ``read`` keeps to the file's decoding budget (``core.pages``): the columns'
+    page headers walked and their bound counted before decoding, then the expansion of strings read through
+    their dictionary, over every read of this opened file; those columns come back as plain strings."""
+
+    lsi_path: Path
+    lsi_size: int
+    lsi_footer: int  # the footer's length
+    lsi_listed: list[bool]  # per leaf: dictionary-encoded strings, read through the dictionary
+    lsi_schema: pa.Schema  # the types a read without dictionaries gives
+    lsi_scanned: set[int]
+    lsi_spent: int = 0
+
+    def read(self, columns=None, use_threads=True, use_pandas_metadata=False):  # type: ignore[no-untyped-def]
+        chosen = self._get_column_indices(columns, use_pandas_metadata)
+        leaves = list(range(self.metadata.num_columns)) if chosen is None else list(chosen)
+        todo = [k for k in dict.fromkeys(leaves) if k not in self.lsi_scanned]
+        self.lsi_spent += sum(pages.scan_leaves(self.lsi_path, self.metadata, self.lsi_size, self.lsi_footer,
+                                                todo, self.lsi_listed))
+        self.lsi_scanned.update(todo)
+        pages.check_budget(self.lsi_path, self.lsi_size, self.lsi_spent)
+        table = super().read(columns, use_threads, use_pandas_metadata)
+        if not any(self.lsi_listed[k] for k in leaves):
+            return table
+        for col in table.columns:
+            self.lsi_spent += pages.expanded_bytes(col)
+        pages.check_budget(self.lsi_path, self.lsi_size, self.lsi_spent)
+        plain = [self.lsi_schema.field(n) if self.lsi_schema.get_field_index(n) >= 0 else f
+                 for n, f in zip(table.column_names, table.schema, strict=True)]
+        return table.cast(pa.schema(plain, metadata=table.schema.metadata))
+
+
 @contextmanager
 def open_parquet(path: str | Path, max_rows: int | None = None, max_what: str = "") -> Iterator[pq.ParquetFile]:
-    """A checked, memory-mapped ``pq.ParquetFile``; anything pyarrow raises while it is open (reading columns
-    included) becomes a SourceLayoutError naming the file."""
+    """A checked, memory-mapped ``pq.ParquetFile`` (footer and page headers checked, reads kept to the decoding
+    budget); anything pyarrow raises while it is open (reading columns included) becomes a SourceLayoutError
+    naming the file."""
     path = Path(path)
     try:
-        size = check_ends(path)
+        size, footer = check_ends(path)
         with pq.ParquetFile(path, memory_map=True) as pf:  # the file reader alone: no dataset layer to import
             check_footer(path, pf, size, max_rows, max_what)
+            md, schema = pf.metadata, pf.schema_arrow
+        listed = pages.footer_dictionaries(md)
+        by_dict = [k for k, coded in enumerate(listed) if coded] or None
+        with CheckedParquetFile(path, metadata=md, read_dictionary=by_dict, memory_map=True) as pf:
+            pf.lsi_path, pf.lsi_size, pf.lsi_footer, pf.lsi_listed = path, size, footer, listed
+            pf.lsi_schema, pf.lsi_scanned = schema, set()
             yield pf
     except LsiError:
         raise

@@ -50,6 +50,7 @@ MANIFEST = "dataset.json"
 FRAMES = "frames.parquet"
 SPLITS = "splits"
 IMAGE_MODES = ("link", "copy", "none")
+UNIQUE_STRINGS = ("image_id", "image_path", "depth_path")  # one value per row: written without a dictionary
 
 
 @dataclass(frozen=True)
@@ -169,10 +170,26 @@ def write_dataset(out: str | Path, frames: pa.Table, manifest: dict[str, Any], *
     with atomic_dir(out, overwrite) as tmp:
         if images is not None:
             _transfer_images(tmp, images)
-        write_table(frames, tmp / FRAMES, FRAME_ORDER, compression="zstd")
+        write_table(frames, tmp / FRAMES, FRAME_ORDER, compression="zstd",
+                    use_dictionary=dictionary_columns(frames.schema))
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=False) + "\n")
     log.info("wrote %s: %d frames, %d images (%s)", out, frames.num_rows, n_images, manifest["images"]["mode"])
     return Dataset(out, manifest, frames)
+
+
+def dictionary_columns(schema: pa.Schema) -> list[str]:
+    """The Parquet leaf columns lsi writes dictionary-encoded: all but the strings unique to a row. A unique
+    column gains nothing from a dictionary, and a string column with one is read through it and checked for
+    expansion (``core.pages``), which costs time; written plain it reads plain."""
+    out = []
+    for f in schema:
+        if f.name in UNIQUE_STRINGS:
+            continue
+        t, path = f.type, f.name
+        while pa.types.is_list(t) or pa.types.is_large_list(t) or pa.types.is_fixed_size_list(t):
+            t, path = t.value_type, f"{path}.list.element"  # how pyarrow names a list's leaf
+        out.append(path)
+    return out
 
 
 def read_dataset(root: str | Path, columns: Sequence[str] | None = None) -> Dataset:
@@ -258,7 +275,7 @@ def write_split(root: str | Path, name: str, image_ids: Sequence[str] | np.ndarr
     meta = {"lsi_split": json.dumps({"name": name, **info}, sort_keys=False)}
     table = ordered(table, SPLIT_ORDER).replace_schema_metadata(meta)
     with atomic_file(path, overwrite=overwrite, lock=True) as tmp:
-        write_table(table, tmp, SPLIT_ORDER)
+        write_table(table, tmp, SPLIT_ORDER, use_dictionary=dictionary_columns(table.schema))
     log.info("wrote %s: %d images", path, table.num_rows)
     return path
 
