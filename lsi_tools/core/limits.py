@@ -19,7 +19,7 @@ exhaust a 2-core, 24 GB machine.
 | bytes_per_row | 1 | the fewest bytes of file per Parquet row (frames, splits): lsi's tightest tables take 5.8 |
 | yaml_nodes | 200 000 | values (scalars, lists, mappings) of one YAML or JSON rig / configuration file |
 | decoded_bytes | 4 GiB | the most one Parquet file (frames, split) may decode to, from its page headers and dictionaries |
-| decoded_per_byte | 200 | the most bytes a Parquet file may decode to per byte of file (any file may reach 64 MiB) |
+| decoded_per_byte | 256 | the most bytes a Parquet file may decode to per byte of file (any file may reach 64 MiB) |
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ DEFAULTS: dict[str, int] = {
     "bytes_per_row": 1,
     "yaml_nodes": 200_000,  # a 1000-camera rig holds about 40 000; counted while the file is read
     "decoded_bytes": 4 << 30,
-    "decoded_per_byte": 200,
+    "decoded_per_byte": 256,
 }
 
 
