@@ -169,7 +169,8 @@ def _repeated_entry_frames(clean, tmp_path, rows=100_000, entry=100_000):
     t = grid_frames(rows // 2, 2, t=rng.normal(size=(rows, 3)))
     bomb = pa.DictionaryArray.from_arrays(pa.array(np.zeros(rows, np.int32)), pa.array(["i" * entry]))
     t = t.set_column(0, "image_id", bomb)
-    pq.write_table(t, root / "frames.parquet", compression="zstd")
+    # no Arrow schema stored: a reader that does not ask for the dictionary gets plain strings (10 GB of them)
+    pq.write_table(t, root / "frames.parquet", compression="zstd", store_schema=False)
     assert rows < (root / "frames.parquet").stat().st_size < 4 << 20
     return root
 
