@@ -18,6 +18,11 @@ SourceLayoutError naming the file) a file whose claims are impossible or past th
 
 What pyarrow raises on a corrupt file (ArrowInvalid, OSError, MemoryError, ...) becomes the same one line.
 The checks read only the footer pyarrow has already parsed: well under a millisecond per row group.
+
+The footer's sizes are claims: the file it yields is a ``CheckedParquetFile``, whose ``read`` first walks the
+page headers of the columns it reads and keeps them, and the strings read through their dictionary, to the
+file's decoding budget (``core.pages``). Its other readers (``iter_batches``, ``read_row_group(s)``) are
+pyarrow's own, unchecked: lsi uses ``read``.
 """
 
 from __future__ import annotations

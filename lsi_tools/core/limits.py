@@ -18,8 +18,8 @@ exhaust a 2-core, 24 GB machine.
 | rows | 200 000 000 | rows of one frame table or split file |
 | bytes_per_row | 1 | the fewest bytes of file per Parquet row (frames, splits): lsi's tightest tables take 5.8 |
 | yaml_nodes | 200 000 | values (scalars, lists, mappings) of one YAML or JSON rig / configuration file |
-| decoded_bytes | 4 GiB | the most one Parquet file (frames, split) may decode to, from its page headers and dictionaries |
-| decoded_per_byte | 256 | the most bytes a Parquet file may decode to per byte of file (any file may reach 64 MiB) |
+| decoded_bytes | 4 GiB | the most one Parquet file (frames, split) decodes to (page headers and dictionaries) |
+| decoded_per_byte | 256 | bytes a Parquet file decodes to per byte of file (64 MiB always): lsi's tightest take 60 |
 """
 
 from __future__ import annotations

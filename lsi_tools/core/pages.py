@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -100,11 +101,11 @@ def _skip(buf: bytes, i: int, t: int, depth: int) -> int:
     raise _Bad(f"Thrift type {t} in a page header")
 
 
-def _struct(buf: bytes, i: int, depth: int = 0) -> tuple[dict[int, object], int]:
+def _struct(buf: bytes, i: int, depth: int = 0) -> tuple[dict[int, Any], int]:
     """A struct's integer fields and sub-structs by field id; other values skipped."""
     if depth > MAX_DEPTH:
         raise _Bad("a page header of structs nested too deep")
-    out: dict[int, object] = {}
+    out: dict[int, Any] = {}
     fid = 0
     while True:
         head = buf[i]
@@ -126,7 +127,7 @@ def _struct(buf: bytes, i: int, depth: int = 0) -> tuple[dict[int, object], int]
             i = _skip(buf, i, t, depth)
 
 
-def _header(fd: int, at: int, end: int) -> tuple[dict[int, object], int]:
+def _header(fd: int, at: int, end: int) -> tuple[dict[int, Any], int]:
     """The page header at file offset ``at`` (which must end before ``end``) and its length in bytes."""
     want = FIRST_READ
     while True:
@@ -143,6 +144,22 @@ def _header(fd: int, at: int, end: int) -> tuple[dict[int, object], int]:
         want *= 16
 
 
+def _fields(head: dict[int, Any], where: str) -> tuple[int, int, int, int, int]:
+    """A page header's type, uncompressed and compressed sizes, count of values and encoding (-1 where the page
+    has none), each checked to be an integer >= 0."""
+    kind, size, comp = head.get(1), head.get(2), head.get(3)
+    if not all(isinstance(v, int) and v >= 0 for v in (kind, size, comp)):
+        raise _Bad(f"{where}: type, sizes >= 0 (found {kind}, {size}, {comp})")
+    sub = head.get({DATA: 5, DICTIONARY: 7, DATA_V2: 8}.get(int(kind), -1))  # type: ignore[arg-type]
+    if kind not in (DATA, DATA_V2, DICTIONARY):
+        return int(kind), int(size), int(comp), 0, -1  # type: ignore[arg-type]
+    n = sub.get(1) if isinstance(sub, dict) else None
+    enc = sub.get(2 if kind == DATA else 4, -1) if isinstance(sub, dict) else -1
+    if not (isinstance(n, int) and n >= 0 and isinstance(enc, int)):
+        raise _Bad(f"{where}: without a count of values >= 0")
+    return int(kind), int(size), int(comp), n, enc  # type: ignore[arg-type]
+
+
 def _chunk(fd: int, c: pq.ColumnChunkMetaData, width: int, data_end: int, where: str) -> tuple[int, bool]:
     """Walk one column chunk's pages: (bytes it decodes to at most, whether it has dictionary-encoded pages).
     Raises _Bad with what is wrong."""
@@ -156,21 +173,14 @@ def _chunk(fd: int, c: pq.ColumnChunkMetaData, width: int, data_end: int, where:
     is_bytes = c.physical_type == "BYTE_ARRAY"
     while at < end:
         head, used = _header(fd, at, end)
-        kind, size, comp = head.get(1), head.get(2), head.get(3)
-        if not all(isinstance(v, int) and v >= 0 for v in (kind, size, comp)):
-            raise _Bad(f"{where}: page {pages}: type, sizes >= 0 (found {kind}, {size}, {comp})")
+        kind, size, comp, n, enc = _fields(head, f"{where}: page {pages}")
         if at + used + comp > end:
             raise _Bad(f"{where}: page {pages} of {comp:,} bytes running past its chunk")
-        sub = head.get({DATA: 5, DICTIONARY: 7, DATA_V2: 8}.get(kind, -1))
-        n = sub.get(1) if isinstance(sub, dict) else None
-        if kind in (DATA, DATA_V2, DICTIONARY) and not (isinstance(n, int) and n >= 0):
-            raise _Bad(f"{where}: page {pages} without a count of values >= 0")
         if kind == DICTIONARY:
             if dict_pages or pages:
                 raise _Bad(f"{where}: a dictionary page that is not the chunk's first and only one")
             dict_pages, dict_entries = 1, n
         elif kind in (DATA, DATA_V2):
-            enc = sub.get(2 if kind == DATA else 4)
             if is_bytes and enc == DELTA_BYTE_ARRAY:
                 raise _Bad(f"{where}: strings encoded DELTA_BYTE_ARRAY (their decoded size has no bound lsi can "
                            "check before decoding)")

@@ -257,3 +257,13 @@ def test_footer_length_field_is_what_the_pages_end_at(clean, tmp_path):
     set_field(cm, [9], len(data) - 8 - flen - 2)
     write_footer(path, meta)
     assert_one_line(run_cli("validate", root, timeout=60), "frames.parquet", "a Parquet file")
+
+
+def test_strings_encoded_as_prefixes_are_refused(clean, tmp_path):
+    """DELTA_BYTE_ARRAY: each string a prefix of the one before plus a suffix, so a few bytes per row can stand
+    for a long string on every row; no header bounds it, and lsi never writes it."""
+    root = tmp_path / "ds"
+    shutil.copytree(clean, root)
+    t = pq.read_table(root / "frames.parquet")
+    pq.write_table(t, root / "frames.parquet", use_dictionary=False, column_encoding={"scene": "DELTA_BYTE_ARRAY"})
+    assert_one_line(run_cli("validate", root, timeout=60), "frames.parquet", "DELTA_BYTE_ARRAY")
