@@ -75,6 +75,38 @@ def check_ends(path: Path) -> tuple[int, int]:
     return size, footer
 
 
+def check_chunk_metadata(path: Path, pf: pq.ParquetFile, size: int, footer: int) -> None:
+    """What pyarrow checks only as it builds a row group's or column chunk's metadata object, where a failure is
+    an exception Python cannot catch (lsi would abort): every row group holds one chunk per leaf column, and a
+    chunk's level histograms (its size statistics) have one count per level of its column. Read from the
+    footer's bytes with the Thrift reader of ``core.pages``, before any such object is made."""
+    with open(path, "rb") as f:
+        f.seek(size - 8 - footer)
+        buf = f.read(footer)
+    try:
+        groups = pages.parse_footer(buf).get(4, [])
+    except (pages.PageError, IndexError):
+        return  # pyarrow parsed it; a footer this reader does not follow has no chunk metadata it reads
+    schema = pf.schema
+    leaves = len(schema)
+    levels = [(schema.column(k).max_repetition_level, schema.column(k).max_definition_level) for k in range(leaves)]
+    for i, rg in enumerate(groups if isinstance(groups, list) else []):
+        chunks = rg.get(1, []) if isinstance(rg, dict) else None
+        if not isinstance(chunks, list) or len(chunks) != leaves:
+            raise _refuse(path, f"row groups of {leaves} column chunks (one per column)",
+                          f"row group {i}: {len(chunks) if isinstance(chunks, list) else 'none'}")
+        for k, chunk in enumerate(chunks):
+            meta = chunk.get(3) if isinstance(chunk, dict) else None
+            stats = meta.get(16) if isinstance(meta, dict) else None
+            if not isinstance(stats, dict):
+                continue
+            for fid, want, what in ((2, levels[k][0], "repetition"), (3, levels[k][1], "definition")):
+                got = stats.get(fid, [])
+                if isinstance(got, list) and len(got) not in (0, want + 1):
+                    raise _refuse(path, f"{what} level histograms of {want + 1} count(s)",
+                                  f"row group {i} column {schema.column(k).path[:80]!r}: {len(got)}")
+
+
 def _depth(t: pa.DataType) -> int:
     """How deep a type nests (a list of float64: 2), walked without recursion."""
     deepest, stack = 0, [(t, 1)]
@@ -182,6 +214,7 @@ def open_parquet(path: str | Path, max_rows: int | None = None, max_what: str = 
     try:
         size, footer = check_ends(path)
         with pq.ParquetFile(path, memory_map=True) as pf:  # the file reader alone: no dataset layer to import
+            check_chunk_metadata(path, pf, size, footer)  # first: before any row group's metadata is made
             check_footer(path, pf, size, max_rows, max_what)
             md, schema = pf.metadata, pf.schema_arrow
         listed = pages.footer_dictionaries(md)

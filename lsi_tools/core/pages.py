@@ -47,7 +47,7 @@ def _refuse(path: Path, expected: str, found: str) -> SourceLayoutError:
     return SourceLayoutError(path, None, f"a Parquet file with {expected}", found)
 
 
-class _Bad(Exception):
+class PageError(Exception):
     """Not what a Parquet page header must be (the text says what)."""
 
 
@@ -62,7 +62,7 @@ def _varint(buf: bytes, i: int) -> tuple[int, int]:
         if b < 0x80:
             return out, i
         shift += 7
-    raise _Bad("a varint longer than 10 bytes")
+    raise PageError("a varint longer than 10 bytes")
 
 
 def _skip(buf: bytes, i: int, t: int, depth: int) -> int:
@@ -98,13 +98,13 @@ def _skip(buf: bytes, i: int, t: int, depth: int) -> int:
                 if i > len(buf):
                     raise IndexError
         return i
-    raise _Bad(f"Thrift type {t} in a page header")
+    raise PageError(f"Thrift type {t} in a page header")
 
 
 def _struct(buf: bytes, i: int, depth: int = 0) -> tuple[dict[int, Any], int]:
     """A struct's integer fields and sub-structs by field id; other values skipped."""
     if depth > MAX_DEPTH:
-        raise _Bad("a page header of structs nested too deep")
+        raise PageError("a page header of structs nested too deep")
     out: dict[int, Any] = {}
     fid = 0
     while True:
@@ -123,8 +123,32 @@ def _struct(buf: bytes, i: int, depth: int = 0) -> tuple[dict[int, Any], int]:
             out[fid] = (z >> 1) ^ -(z & 1)
         elif t == 12:
             out[fid], i = _struct(buf, i, depth + 1)
+        elif t == 9 and buf[i] & 0x0F in (5, 6, 12):  # a list of integers or structs: kept
+            out[fid], i = _list(buf, i, depth)
         elif t > 2:  # a boolean field is its type alone
             i = _skip(buf, i, t, depth)
+
+
+def _list(buf: bytes, i: int, depth: int) -> tuple[list[Any], int]:
+    n, et = buf[i] >> 4, buf[i] & 0x0F
+    i += 1
+    if n == 15:
+        n, i = _varint(buf, i)
+    items: list[Any] = []
+    for _ in range(n):
+        if et == 12:
+            item, i = _struct(buf, i, depth + 1)
+            items.append(item)
+        else:
+            z, i = _varint(buf, i)
+            items.append((z >> 1) ^ -(z & 1))
+    return items, i
+
+
+def parse_footer(buf: bytes) -> dict[int, Any]:
+    """A footer's FileMetaData (Thrift compact): integer fields, structs and lists of them by field id; PageError or
+    IndexError when it is not one."""
+    return _struct(buf, 0)[0]
 
 
 def _header(fd: int, at: int, end: int) -> tuple[dict[int, Any], int]:
@@ -140,7 +164,7 @@ def _header(fd: int, at: int, end: int) -> tuple[dict[int, Any], int]:
         except IndexError:
             pass
         if n >= end - at or n >= MAX_HEADER:
-            raise _Bad(f"a page header running past its column chunk ({n:,} bytes read)")
+            raise PageError(f"a page header running past its column chunk ({n:,} bytes read)")
         want *= 16
 
 
@@ -149,40 +173,40 @@ def _fields(head: dict[int, Any], where: str) -> tuple[int, int, int, int, int]:
     has none), each checked to be an integer >= 0."""
     kind, size, comp = head.get(1), head.get(2), head.get(3)
     if not all(isinstance(v, int) and v >= 0 for v in (kind, size, comp)):
-        raise _Bad(f"{where}: type, sizes >= 0 (found {kind}, {size}, {comp})")
+        raise PageError(f"{where}: type, sizes >= 0 (found {kind}, {size}, {comp})")
     sub = head.get({DATA: 5, DICTIONARY: 7, DATA_V2: 8}.get(int(kind), -1))  # type: ignore[arg-type]
     if kind not in (DATA, DATA_V2, DICTIONARY):
         return int(kind), int(size), int(comp), 0, -1  # type: ignore[arg-type]
     n = sub.get(1) if isinstance(sub, dict) else None
     enc = sub.get(2 if kind == DATA else 4, -1) if isinstance(sub, dict) else -1
     if not (isinstance(n, int) and n >= 0 and isinstance(enc, int)):
-        raise _Bad(f"{where}: without a count of values >= 0")
+        raise PageError(f"{where}: without a count of values >= 0")
     return int(kind), int(size), int(comp), n, enc  # type: ignore[arg-type]
 
 
 def _chunk(fd: int, c: pq.ColumnChunkMetaData, width: int, data_end: int, where: str) -> tuple[int, bool]:
     """Walk one column chunk's pages: (bytes it decodes to at most, whether it has dictionary-encoded pages).
-    Raises _Bad with what is wrong."""
+    Raises PageError with what is wrong."""
     dpo, start = c.dictionary_page_offset, c.data_page_offset
     if dpo is not None and 0 < dpo < start:
         start = dpo
     end = start + c.total_compressed_size
     if start < 4 or end > data_end:
-        raise _Bad(f"{where}: a chunk at bytes {start:,}..{end:,} of a file whose data ends at {data_end:,}")
+        raise PageError(f"{where}: a chunk at bytes {start:,}..{end:,} of a file whose data ends at {data_end:,}")
     at, pages, values, unc, dict_entries, dict_pages, dict_coded = start, 0, 0, 0, 0, 0, False
     is_bytes = c.physical_type == "BYTE_ARRAY"
     while at < end:
         head, used = _header(fd, at, end)
         kind, size, comp, n, enc = _fields(head, f"{where}: page {pages}")
         if at + used + comp > end:
-            raise _Bad(f"{where}: page {pages} of {comp:,} bytes running past its chunk")
+            raise PageError(f"{where}: page {pages} of {comp:,} bytes running past its chunk")
         if kind == DICTIONARY:
             if dict_pages or pages:
-                raise _Bad(f"{where}: a dictionary page that is not the chunk's first and only one")
+                raise PageError(f"{where}: a dictionary page that is not the chunk's first and only one")
             dict_pages, dict_entries = 1, n
         elif kind in (DATA, DATA_V2):
             if is_bytes and enc == DELTA_BYTE_ARRAY:
-                raise _Bad(f"{where}: strings encoded DELTA_BYTE_ARRAY (their decoded size has no bound lsi can "
+                raise PageError(f"{where}: strings encoded DELTA_BYTE_ARRAY (their decoded size has no bound lsi can "
                            "check before decoding)")
             dict_coded |= enc in DICT_ENCODINGS
             values += n
@@ -190,9 +214,9 @@ def _chunk(fd: int, c: pq.ColumnChunkMetaData, width: int, data_end: int, where:
         unc += size
         at += used + comp
         if pages - dict_pages > max(1, c.num_values):
-            raise _Bad(f"{where}: more pages than its {c.num_values:,} values")
+            raise PageError(f"{where}: more pages than its {c.num_values:,} values")
     if values > c.num_values or unc > c.total_uncompressed_size:
-        raise _Bad(f"{where}: pages holding {values:,} values in {unc:,} bytes uncompressed where the footer "
+        raise PageError(f"{where}: pages holding {values:,} values in {unc:,} bytes uncompressed where the footer "
                    f"claims {c.num_values:,} values in {c.total_uncompressed_size:,}")
     return unc + values * (width + LEVEL_BYTES) + dict_entries * WIDTH["BYTE_ARRAY"], is_bytes and (
         dict_coded or dict_pages > 0)
@@ -231,8 +255,8 @@ def scan_leaves(path: Path, md: pq.FileMetaData, size: int, footer: int, leaves:
                 try:
                     dec, coded = _chunk(fd, c, width, data_end, where)
                     if coded and not listed[k]:
-                        raise _Bad(f"{where}: dictionary-encoded pages its footer does not list")
-                except _Bad as e:
+                        raise PageError(f"{where}: dictionary-encoded pages its footer does not list")
+                except PageError as e:
                     raise _refuse(path, "page headers agreeing with its footer and with its size", str(e)) from None
                 total += dec
             out.append(total)

@@ -267,3 +267,33 @@ def test_strings_encoded_as_prefixes_are_refused(clean, tmp_path):
     t = pq.read_table(root / "frames.parquet")
     pq.write_table(t, root / "frames.parquet", use_dictionary=False, column_encoding={"scene": "DELTA_BYTE_ARRAY"})
     assert_one_line(run_cli("validate", root, timeout=60), "frames.parquet", "DELTA_BYTE_ARRAY")
+
+
+# --------------------------------------------------------------------------- metadata pyarrow cannot refuse
+def test_level_histogram_of_the_wrong_length_is_one_line_not_an_abort(clean, tmp_path):
+    """pyarrow checks a chunk's level histograms as it builds the chunk's metadata object, and what it throws
+    there aborts the interpreter (a fuzz case found it): lsi checks them first."""
+    root = tmp_path / "ds"
+    shutil.copytree(clean, root)
+    path = root / "frames.parquet"
+    meta = read_footer(path)
+    stats = field(column_meta(row_groups(meta)[0], _leaf(path, "scene")), 16)[2]  # SizeStatistics
+    hist = [f for f in stats if f[0] == 3]
+    if hist:
+        hist[0][2] = ("list", hist[0][2][1], [*hist[0][2][2], 0, 0])
+    else:
+        stats.append([3, 9, ("list", 6, [480, 0])])
+    write_footer(path, meta)
+    res = run_cli("validate", root, timeout=60)
+    assert_one_line(res, "frames.parquet", "definition level histograms")
+
+
+def test_row_group_with_a_chunk_too_few(clean, tmp_path):
+    root = tmp_path / "ds"
+    shutil.copytree(clean, root)
+    path = root / "frames.parquet"
+    meta = read_footer(path)
+    chunks = field(row_groups(meta)[0], 1)
+    chunks[2] = ("list", chunks[2][1], chunks[2][2][:-1])
+    write_footer(path, meta)
+    assert_one_line(run_cli("validate", root, timeout=60), "frames.parquet", "one per column")
