@@ -19,6 +19,8 @@ exhaust a 2-core, 24 GB machine.
 | bytes_per_row | 1 | the fewest bytes of file per Parquet row (frames, splits): lsi's tightest tables take 5.8 |
 | yaml_nodes | 200 000 | values (scalars, lists, mappings) of one YAML or JSON rig / configuration file |
 | model_bytes | 256 MiB | one model file of `lsi train` (the default head is about 11 MB) |
+| decoded_bytes | 4 GiB | the most one Parquet file (frames, split) decodes to (page headers and dictionaries) |
+| decoded_per_byte | 256 | bytes a Parquet file decodes to per byte of file (64 MiB always): lsi's tightest take 60 |
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ DEFAULTS: dict[str, int] = {
     "bytes_per_row": 1,
     "yaml_nodes": 200_000,  # a 1000-camera rig holds about 40 000; counted while the file is read
     "model_bytes": 256 << 20,
+    "decoded_bytes": 4 << 30,
+    "decoded_per_byte": 256,
 }
 
 
