@@ -193,13 +193,14 @@ def _check_reports(args: argparse.Namespace) -> None:
 
 def _has_intrinsics(root: Path) -> bool:
     """Whether any frame of the dataset has a camera model (only that column is read)."""
-    import pyarrow.parquet as pq
-
+    from lsi_tools.core.errors import LsiError
+    from lsi_tools.core.footer import open_parquet
     from lsi_tools.core.io import FRAMES
 
     try:
-        col = pq.read_table(root / FRAMES, columns=["camera_model"]).column("camera_model")
-    except Exception:  # unreadable: the checked reader of the evaluation says why, with the file's name
+        with open_parquet(root / FRAMES) as pf:  # the checked opener: a hostile footer is refused, not read
+            col = pf.read(columns=["camera_model"]).column("camera_model")
+    except (LsiError, OSError, KeyError):  # unreadable: the evaluation's own checked read says why, naming it
         return True
     return col.null_count < len(col)
 

@@ -39,6 +39,7 @@ import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError, UsageError
 from lsi_tools.core.geometry import compose, invert, matrix_to_quat, orthonormalize
+from lsi_tools.core.numbers import to_float
 from lsi_tools.ingest.base import FrameChunk, option, scene_dirs
 from lsi_tools.ingest.kit import SourceRoot, base_manifest, sha256_file
 from lsi_tools.ingest.readers.text import decode_lines, matrix_files, read_all, read_text
@@ -101,7 +102,7 @@ def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def positive_focal(text: str) -> float:
     """The ``--focal`` value: a finite number of pixels above zero (argparse names the option otherwise)."""
     try:
-        v = float(text)
+        v = to_float(text)  # the one number grammar ('5_25' or full-width digits are no focal length)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number of pixels, found {text!r}") from None
     if not (math.isfinite(v) and v > 0):

@@ -6,10 +6,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from lsi_tools.core.errors import LsiError
+from lsi_tools.core.footer import open_parquet
 from lsi_tools.core.geometry import position_error, rotation_error_deg
+from lsi_tools.core.io import FRAMES
 
 
 def _key(image_ids: list[str]) -> list[str]:
@@ -19,8 +20,8 @@ def _key(image_ids: list[str]) -> list[str]:
 
 def compare_to_ground_truth(capture: str | Path, dataset: str | Path) -> dict[str, Any]:
     """Largest pose and lat/lon/height differences between a dataset's frames and ground_truth.parquet."""
-    gt = pq.read_table(Path(capture) / "ground_truth.parquet")
-    fr = pq.read_table(Path(dataset) / "frames.parquet")
+    with open_parquet(Path(capture) / "ground_truth.parquet") as g, open_parquet(Path(dataset) / FRAMES) as f:
+        gt, fr = g.read(), f.read()  # both through the checked opener: they may come from anywhere
     row = {k: i for i, k in enumerate(_key(gt.column("image_id").to_pylist()))}
     keys = _key(fr.column("image_id").to_pylist())
     missing = [k for k in keys if k not in row]

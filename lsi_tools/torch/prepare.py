@@ -37,7 +37,8 @@ import pyarrow.parquet as pq
 from lsi_tools.core.atomic import atomic_file
 from lsi_tools.core.checked import open_dataset
 from lsi_tools.core.errors import LsiError
-from lsi_tools.core.io import FRAMES
+from lsi_tools.core.footer import open_parquet
+from lsi_tools.core.io import FRAMES, dictionary_columns
 from lsi_tools.torch.prepare_work import (
     CACHE,
     WORK_COLUMNS,
@@ -190,7 +191,8 @@ def _write_index(out: Path, frames: pa.Table, size: int, total: int, undistort: 
 
         index.update(undistorted=True, intrinsics=INTRINSICS, new_camera=NEW_CAMERA)
         with atomic_file(out / INTRINSICS) as tmp:
-            pq.write_table(pinhole_table(frames), tmp)
+            table = pinhole_table(frames)
+            pq.write_table(table, tmp, use_dictionary=dictionary_columns(table.schema))  # image_id plain
     with atomic_file(out / INDEX) as tmp:
         tmp.write_text(json.dumps(index, indent=2) + "\n")
 
@@ -203,7 +205,8 @@ def cached_intrinsics(root: str | Path, size: int, image_ids: Any) -> np.ndarray
     if not path.is_file():
         raise LsiError(f"{path}: no undistorted cache of size {size}; make it with "
                        f"'lsi prepare {root} --size {size} --undistort'")
-    table = pq.read_table(path, columns=["image_id", "params"])
+    with open_parquet(path) as pf:  # checked like every Parquet file lsi reads back
+        table = pf.read(columns=["image_id", "params"])
     ids = image_ids if isinstance(image_ids, pa.Array | pa.ChunkedArray) else pa.array(list(image_ids), pa.string())
     rows = pc.index_in(ids, value_set=table.column("image_id"))
     if rows.null_count:

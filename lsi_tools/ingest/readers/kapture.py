@@ -26,9 +26,10 @@ import numpy as np
 
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.limits import check_file_size
+from lsi_tools.core.numbers import to_float
 from lsi_tools.ingest.kit import unit_quaternions
 from lsi_tools.ingest.readers.rig_model import COLMAP_PARAMS
-from lsi_tools.ingest.readers.text import decode_lines
+from lsi_tools.ingest.readers.text import decode_lines, read_text
 from lsi_tools.ingest.readers.text_table import read_table, row_line
 
 QUAT_TOL = 1e-3
@@ -97,7 +98,7 @@ def to_ns(path: Path, line: Callable[[int], int], ticks: np.ndarray, unit: str, 
 
 def _size(path: Path, n: int, tok: str, what: str) -> int:
     try:
-        v = float(tok)
+        v = to_float(tok)  # the one number grammar: '1_0', full-width digits and 'inf' are not sizes
     except ValueError:
         v = float("nan")
     if not (np.isfinite(v) and v > 0 and v == int(v)):
@@ -115,7 +116,7 @@ def _camera(path: Path, n: int, sid: str, params: list[str]) -> KaptureCamera:
         raise SourceLayoutError(path, n, f"'{model}, width, height' and {count} parameters", f"{len(params) - 3}")
     width, height = _size(path, n, params[1], "width"), _size(path, n, params[2], "height")
     try:
-        vals = np.array([float(p) for p in params[3:]], dtype=np.float64)
+        vals = np.array([to_float(p, finite=False) for p in params[3:]], dtype=np.float64)
     except ValueError:
         raise SourceLayoutError(path, n, f"{count} numbers for {model}", ", ".join(params[3:])) from None
     focals = 1 if model in ONE_FOCAL else 2
@@ -133,7 +134,7 @@ def read_sensors(path: Path) -> Sensors:
     cameras: dict[str, KaptureCamera] = {}
     types: dict[str, str] = {}
     first: dict[str, int] = {}
-    for n, raw in enumerate(decode_lines(path, path.read_bytes()), 1):
+    for n, raw in enumerate(decode_lines(path, read_text(path, "kapture's sensors.txt")), 1):
         s = raw.strip()
         if not s or s.startswith("#"):
             continue
@@ -157,7 +158,7 @@ def read_sensors(path: Path) -> Sensors:
 
 
 def _poses(path: Path, what: str, kinds: str) -> Poses:
-    data = path.read_bytes()
+    data = read_text(path, what)
     key, dev, qw, qx, qy, qz, tx, ty, tz = read_table(path, data, kinds, ",", what)
     pose = Poses(path, data, key, dev, np.zeros((len(key), 4)), np.stack([tx, ty, tz], 1))
     norms = unit_quaternions(np.stack([qw, qx, qy, qz], 1), lambda i: (path, pose.line(i)), refuse_above=QUAT_TOL)
@@ -224,7 +225,7 @@ def read_trajectories(path: Path, devices: set[str]) -> Poses:
 def read_records_camera(path: Path, sensors: Sensors) -> RecordsCamera:
     if not path.is_file():
         raise SourceLayoutError(path, None, "kapture's sensors/records_camera.txt", "no such file")
-    data = path.read_bytes()
+    data = read_text(path, "kapture's sensors/records_camera.txt")
     ts, dev, image = read_table(path, data, "iss", ",", "'timestamp, device_id, image_path' (kapture)")
     rec = RecordsCamera(path, data, ts, dev, image)
     _known(path, dev, set(sensors.cameras), rec.line, "a camera id of sensors.txt")

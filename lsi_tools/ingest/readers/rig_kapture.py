@@ -21,7 +21,7 @@ from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.geometry import invert
 from lsi_tools.ingest.readers import kapture as kr
 from lsi_tools.ingest.readers.rig_model import Rig, RigCamera, check_camera_count
-from lsi_tools.ingest.readers.text import optional_file
+from lsi_tools.ingest.readers.text import optional_file, read_text
 from lsi_tools.ingest.readers.text_table import read_table, row_line
 
 NS_PER_US = 1000
@@ -61,7 +61,7 @@ def read_kapture_rig(path: Path, rig_frame: str = "auto") -> Rig:
 
 def read_kapture_records(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, Path]:
     """records_camera.txt for an image list: (times in ns from microseconds, camera ids, paths, their root)."""
-    data = path.read_bytes()
+    data = read_text(path, "kapture's records_camera.txt")
     ts, cam, rel = read_table(path, data, "iss", ",", "'timestamp, device_id, image_path' (kapture)")
     line = lambda i: row_line(data, i)  # noqa: E731
     return kr.to_ns(path, line, ts, "us", NS_PER_US, "is what lsi convert rig reads records_camera.txt in"), cam, rel, \
