@@ -21,6 +21,7 @@ from lsi_tools.core.checks import Finding, check_frames, check_manifest, path_es
 from lsi_tools.core.errors import SourceLayoutError
 from lsi_tools.core.imagesize import image_size
 from lsi_tools.core.io import read_dataset
+from lsi_tools.core.limits import limit
 from lsi_tools.validate.cameras import check_cameras, check_intrinsics
 from lsi_tools.validate.findings import Report
 from lsi_tools.validate.split_checks import map_plot, overview_section, split_and_leakage
@@ -51,6 +52,12 @@ def check_images(frames: pa.Table, manifest: dict[str, Any], root: Path) -> list
         "missing": ("missing-image", "image file missing"),
         "unreadable": ("unreadable-image", "image header unreadable"),
         "size": ("image-size-mismatch", "image size differs from width/height")})
+    cap = limit("pixels")
+    big = np.array(sorted(r for r, (iw, ih) in sizes.items() if iw * ih > cap), dtype=np.int64)
+    if len(big):  # lsi prepare/train refuse to decode them; the data itself may be fine
+        out.append(rows_finding("warning", "image-over-pixel-limit",
+                                f"image over the pixel limit of {cap:,} (set LSI_LIMIT_PIXELS to decode it)",
+                                big, ids, [f"{vals[r]} is {sizes[r][0]}x{sizes[r][1]}" for r in big]))
     if paths.null_count:
         out.append(Finding("warning", "some-without-image", f"{paths.null_count} frame(s) have no image_path"))
     return out

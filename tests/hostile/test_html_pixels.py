@@ -3,6 +3,8 @@ limit is never decoded, and an image the decoder cannot read is a note in the pa
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from hostile_kit import run_cli
 from kit import jpeg_bytes, png_bytes
@@ -70,3 +72,20 @@ def test_an_undecodable_image_is_a_note_not_a_crash(tmp_path):
     page = page_of(res, tmp_path)
     assert "3 image(s) not shown" in page
     assert all(f"{k:03d}.jpg: cannot be decoded" in page for k in (3, 5, 6))
+
+
+def test_validate_names_images_over_the_pixel_limit_as_a_warning(tmp_path, monkeypatch):
+    """The image checks read every header: one over the pixel limit is a warning naming it (prepare and train
+    would refuse to decode it), not silence; a raised limit takes it back."""
+    from kit import lsi
+
+    root = dataset_with(tmp_path, {2: (png_bytes(20_000, 10_000), (20_000, 10_000))})
+    res = lsi("validate", root, "--json", tmp_path / "r.json")
+    doc = json.loads((tmp_path / "r.json").read_text())
+    found = [f for f in doc["findings"] if f["code"] == "image-over-pixel-limit"]
+    assert len(found) == 1 and found[0]["level"] == "warning", (res.err, doc["findings"])
+    assert "002.jpg is 20000x10000" in found[0]["message"] and "120,000,000" in found[0]["message"]
+    monkeypatch.setenv("LSI_LIMIT_PIXELS", str(200_000_000))
+    assert lsi("validate", root, "--json", tmp_path / "r2.json").code in (0, 1)
+    doc = json.loads((tmp_path / "r2.json").read_text())
+    assert not [f for f in doc["findings"] if f["code"] == "image-over-pixel-limit"]
