@@ -106,6 +106,20 @@ def _cache_file(root: Path, size: int, crop: int, views: int, seed: int) -> Path
     return root / CACHE / "features" / f"{BACKBONE}-s{size}-c{crop}-v{views}-seed{seed}.npz"
 
 
+def _load_cache(path: Path, views: int) -> dict[str, np.ndarray]:
+    """The cached rows of ``path`` that are whole: a damaged or foreign file, or a row that is not ``views`` finite
+    feature vectors (a bit flip, a hand edit), is derived data: those images are computed again, never trained on."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            ids, feats = z["ids"], z["feats"]
+            if ids.ndim != 1 or feats.ndim != 3 or len(ids) != len(feats) or feats.shape[1] < views:
+                return {}
+            good = np.isfinite(feats).all(axis=(1, 2))
+            return {str(i): f for i, f, g in zip(ids.tolist(), feats, good, strict=True) if g}
+    except (ValueError, KeyError, OSError, EOFError, TypeError, zipfile.BadZipFile):
+        return {}
+
+
 def cached_features(root: str | Path, split_name: str, parts: Sequence[str], views: int = 1, size: int = 256,
                     crop: int = 224, seed: int = 0, backbone: Callable[[], torch.nn.Module] = load_backbone,
                     workers: int = 0, on_image: Callable[[int], None] | None = None,
@@ -118,25 +132,15 @@ def cached_features(root: str | Path, split_name: str, parts: Sequence[str], vie
     prep = Compose([Resize(size), ToFloat()])
     ds = PoseDataset(root, split_name, parts, transform=prep, decode_size=size)
     path = _cache_file(root, size, crop, views, seed)
-    known: dict[str, np.ndarray] = {}
-    if path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                known = dict(zip(z["ids"].tolist(), z["feats"], strict=True))
-        except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile):
-            known = {}  # a damaged or foreign cache is derived data: computed again and replaced atomically
+    known = _load_cache(path, views) if path.is_file() else {}
     missing = [i for i in ds.image_ids.tolist() if i not in known]
     if missing:  # a cache with more views holds the same first views (offsets depend on seed, view and id only)
         for wider in sorted(path.parent.glob(f"{BACKBONE}-s{size}-c{crop}-v*-seed{seed}.npz")):
             v = int(wider.name.split("-v")[-1].split("-")[0])
             if v <= views:
                 continue
-            with np.load(wider, allow_pickle=False) as z:
-                have = dict(zip(z["ids"].tolist(), range(len(z["ids"])), strict=True))
-                take = [i for i in missing if i in have]
-                if take:
-                    rows = z["feats"][[have[i] for i in take]][:, :views]
-                    known.update(zip(take, rows, strict=True))
+            have = _load_cache(wider, v)
+            known.update((i, have[i][:views]) for i in missing if i in have)
             missing = [i for i in missing if i not in known]
     if missing:
         sub = PoseDataset(root, split_name, parts, transform=prep, decode_size=size, ids=missing)
