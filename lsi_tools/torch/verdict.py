@@ -175,6 +175,7 @@ def _cdf(ax: Any, values: list[float | None], **kw: Any) -> None:
 
 def _figures(result: dict[str, Any]) -> list[dict[str, Any]]:
     from lsi_tools.validate.report import figure_entry, new_figure
+    from lsi_tools.validate.report import label as as_text
 
     main, control = result["splits"][result["split"]], result["splits"].get(result.get("control") or "")
     shown = [(main, "-")] + ([(control, "--")] if control else [])
@@ -183,7 +184,7 @@ def _figures(result: dict[str, Any]) -> list[dict[str, Any]]:
     axes = fig.subplots(1, 2)
     for metrics, style in shown:
         for name, errs in metrics["per_image"]["methods"].items():
-            label = f"{name}, {metrics['split']}"
+            label = as_text(f"{name}, {metrics['split']}", 80)  # a split named '$$' is no mathtext
             _cdf(axes[0], errs["position_m"], color=_colour(name), ls=style, label=label)
             _cdf(axes[1], errs["rotation_deg"], color=_colour(name), ls=style, label=label)
     axes[0].set_xscale("log")
@@ -212,7 +213,7 @@ def _figures(result: dict[str, Any]) -> list[dict[str, Any]]:
         ax.set_yscale("log")
         ax.set_xlabel("distance of the test image to the nearest training image (m)")
         ax.set_ylabel("position error (m, log)")
-        ax.set_title(metrics["split"], fontsize=9)
+        ax.set_title(as_text(metrics["split"], 80), fontsize=9)
         ax.grid(alpha=0.3)
     axes[-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
     figs.append(figure_entry(fig, "Test error against the distance to the nearest training image: methods that "
