@@ -188,8 +188,10 @@ def _chunk(fd: int, c: pq.ColumnChunkMetaData, width: int, data_end: int, where:
     """Walk one column chunk's pages: (bytes it decodes to at most, whether it has dictionary-encoded pages).
     Raises PageError with what is wrong."""
     dpo, start = c.dictionary_page_offset, c.data_page_offset
-    if dpo is not None and 0 < dpo < start:
-        start = dpo
+    if c.num_values == 0 and c.total_compressed_size == 0:
+        return 0, False  # an empty chunk (a table of no rows): no page to walk, nothing to decode
+    if dpo is not None and 0 < dpo and (dpo < start or start == 0):  # pyarrow writes an empty chunk as a lone
+        start = dpo                                                    # dictionary page, data offset 0
     end = start + c.total_compressed_size
     if start < 4 or end > data_end:
         raise PageError(f"{where}: a chunk at bytes {start:,}..{end:,} of a file whose data ends at {data_end:,}")
