@@ -34,7 +34,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from lsi_tools.core.errors import LsiError, OutputExistsError
-from lsi_tools.core.inventory import _TMP_RE, refuse_foreign, register, write_inventory
+from lsi_tools.core.inventory import TMP_NAME, refuse_foreign, register, write_inventory
 
 log = logging.getLogger(__name__)
 LIVE: set[Path] = set()  # temporaries being built by this process
@@ -48,7 +48,8 @@ def _tmp_sibling(path: Path) -> Path:
     return path.parent / f".{path.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
 
 
-def _alive(pid: int) -> bool:
+def writer_alive(pid: int) -> bool:
+    """Whether the process that named a temporary still runs (then its temporary is not stale)."""
     if pid == os.getpid():
         return True
     try:
@@ -64,8 +65,8 @@ def remove_stale(path: Path) -> int:
     """Remove temporary siblings of ``path`` left by writers that no longer run; returns how many."""
     n = 0
     for cand in glob.glob(os.path.join(glob.escape(str(path.parent)), f".{glob.escape(path.name)}.tmp-*")):
-        m = _TMP_RE.search(cand)
-        if m is None or _alive(int(m.group(1))):
+        m = TMP_NAME.search(cand)
+        if m is None or writer_alive(int(m.group(1))):
             continue
         if os.path.isdir(cand) and not os.path.islink(cand):
             shutil.rmtree(cand, ignore_errors=True)

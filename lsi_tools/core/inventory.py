@@ -23,7 +23,7 @@ MARKER = ".lsi-output"
 _MARKER_HEAD = ("lsi_tools output inventory 2: --overwrite may replace this folder when it holds only the entries "
                 "below (f file, l link, d folder)\n")
 _LOCK_RE = re.compile(r"^\..+\.lock$")
-_TMP_RE = re.compile(r"\.tmp-(\d+)-[0-9a-f]{8}$")  # a temporary sibling: .<name>.tmp-<pid>-<random>
+TMP_NAME = re.compile(r"\.tmp-(\d+)-[0-9a-f]{8}$")  # a temporary sibling: .<name>.tmp-<pid>-<random>
 
 
 def _kind(entry: os.DirEntry) -> str:  # type: ignore[type-arg]
@@ -128,7 +128,7 @@ def register(path: Path) -> None:
 
 def transient_name(name: str) -> bool:
     """A lock or temporary sibling lsi makes beside a target while writing it."""
-    return bool(_TMP_RE.search(name) and name.startswith(".")) or bool(_LOCK_RE.match(name))
+    return bool(TMP_NAME.search(name) and name.startswith(".")) or bool(_LOCK_RE.match(name))
 
 
 def _transient(rel: str) -> bool:

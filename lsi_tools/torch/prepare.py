@@ -21,7 +21,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import re
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -34,10 +33,11 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from lsi_tools.core.atomic import atomic_file
+from lsi_tools.core.atomic import atomic_file, writer_alive
 from lsi_tools.core.checked import open_dataset
 from lsi_tools.core.errors import LsiError
 from lsi_tools.core.footer import open_parquet
+from lsi_tools.core.inventory import TMP_NAME
 from lsi_tools.core.io import FRAMES, dictionary_columns
 from lsi_tools.torch.prepare_work import (
     CACHE,
@@ -159,28 +159,13 @@ def remove_dead_temporaries(folder: Path) -> int:
     n = 0
     for here, _dirs, files in os.walk(folder):
         for name in files:
-            m = _TMP.search(name)
-            if m is None or not name.startswith(".") or _running(int(m.group(1))):
+            m = TMP_NAME.search(name)
+            if m is None or not name.startswith(".") or writer_alive(int(m.group(1))):
                 continue
             with contextlib.suppress(OSError):
                 os.unlink(os.path.join(here, name))
                 n += 1
     return n
-
-
-_TMP = re.compile(r"\.tmp-(\d+)-[0-9a-f]{8}$")
-
-
-def _running(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def _write_index(out: Path, frames: pa.Table, size: int, total: int, undistort: bool) -> None:
