@@ -154,6 +154,9 @@ def main() -> None:
     n = generate()
     print(f"tree: {n:,} frames under {TREE} (generated or reused in {time.perf_counter() - t0:.1f} s)")
     paths = pose_paths()
+    # The benchmark's own scratch output, cleared once: one left by another lsi version (no inventory, or another
+    # one) would be refused by --overwrite, as a user's folder is.
+    shutil.rmtree(WORK / "lsi_out", ignore_errors=True)
     # Interleaved rounds, so that the three see the same load on a shared machine; best of each.
     t_open = t_read = t_lsi = float("inf")
     for _ in range(ROUNDS):

@@ -144,6 +144,11 @@ def refuse_foreign(out: Path) -> None:
         if not any(True for _ in it):
             return
     known = read_inventory(out)
+    if known is None and (out / MARKER).is_file():
+        raise LsiError(f"{out}: exists and was not written by lsi as far as it can tell ({MARKER} holds no "
+                       "inventory: an older lsi wrote it, or not lsi); --overwrite replaces only folders whose "
+                       "inventory lists all they hold: nothing deleted (remove it yourself or choose another "
+                       "destination)")
     if known is None:
         raise LsiError(f"{out}: exists and was not written by lsi (no inventory {MARKER} in it); --overwrite replaces "
                        "only folders lsi wrote: nothing deleted (remove it yourself or choose another destination)")
