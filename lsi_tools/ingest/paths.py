@@ -108,6 +108,11 @@ class SourceRoot:
                 raise SourceLayoutError(real, None, "a readable folder", e.strerror or str(e)) from None
         return self._listings[real]
 
+    def regular_names(self, folder: str) -> set[str]:
+        """The names in ``folder`` that its listing typed as regular files (links and other kinds left out)."""
+        listing = self._listing(self._folder_real("./" + folder.strip("/"), 0, folder, lambda i: (self.root, None)))
+        return set() if listing is None else set(listing.files)
+
     def names(self, folder: str) -> list[str]:
         """Regular files and links in ``folder`` (relative to the root, refused if it leads outside), listed once
         and shared with ``find``; empty if the folder does not exist."""

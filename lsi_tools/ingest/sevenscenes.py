@@ -188,10 +188,11 @@ class SevenScenes:
         unlisted = [s for s in seqs if s not in splits]
         if unlisted:
             self._state["notes"].append(f"{scene}: {', '.join(unlisted)} in neither split file (no source_split)")
-        seq_col, stems, paths = [], [], []
+        seq_col, stems, paths, regular = [], [], [], []
         sroot = SourceRoot(sdir)
         for seq in seqs:
             names = sroot.names(seq)
+            typed = sroot.regular_names(seq)
             poses = sorted([n for n in names if n.endswith(POSE_SUFFIX)])
             if not poses:
                 raise SourceLayoutError(sdir / seq, None, "frame-XXXXXX.pose.txt files", "none")
@@ -200,7 +201,8 @@ class SevenScenes:
             stems += [n[: -len(POSE_SUFFIX)] for n in poses]
             base = f"{sdir}/{seq}/"
             paths += [base + n for n in poses]
-        mats = matrix_files(read_all(paths), paths, 4, 4)
+            regular += [n in typed for n in poses]
+        mats = matrix_files(read_all(paths, regular=regular), paths, 4, 4)
         q, t = self._poses(mats, paths)
         return self._chunk(scene, sroot, seq_col, stems, paths, q, t, splits)
 

@@ -185,24 +185,27 @@ def optional_file(path: str | Path) -> bool:
     return True
 
 
-def read_all(paths: Sequence[str | Path], what: str = "a readable file") -> list[bytes]:
+def read_all(paths: Sequence[str | Path], what: str = "a readable file",
+             regular: Sequence[bool] | None = None) -> list[bytes]:
     """The bytes of every file, in order, each checked as ``read_text`` checks one (the limits looked up once:
     there can be tens of thousands of tiny files, so the common case, a small regular file, is one tight loop:
     ``os.open``/``fstat``/``os.read`` skip the buffered file object that ``open()`` builds, and a file no longer
-    than a line may be needs no line scan)."""
+    than a line may be needs no line scan). ``regular[i]`` True says a folder listing already typed path i as a
+    regular file (no link): its fstat is skipped (43,000 of them are 7 % of a 7-Scenes conversion); opened without
+    blocking, a file swapped for a FIFO meanwhile still cannot hang the read."""
     size_cap, line_cap = limit("text_bytes"), limit("line_bytes")
     small = min(_CHUNK, line_cap, size_cap)
     flags = os.O_RDONLY | getattr(os, "O_BINARY", 0) | getattr(os, "O_NONBLOCK", 0)
     out = []
-    for p in paths:
+    for k, p in enumerate(paths):
         try:
             fd = os.open(p, flags)
         except OSError:
             fd = -1
         if fd >= 0:
             try:
-                st = os.fstat(fd)
-                if stat.S_ISREG(st.st_mode) and st.st_size < small:
+                if (regular is not None and regular[k]) or (stat.S_ISREG((st := os.fstat(fd)).st_mode)
+                                                             and st.st_size < small):
                     data = os.read(fd, small)
                     if len(data) < small:  # the whole file (it did not grow past the checks meanwhile)
                         out.append(data)
