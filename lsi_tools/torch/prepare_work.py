@@ -134,10 +134,11 @@ def cached_ok(path: Path, size: int) -> bool:
     return min(w, h) == size and _png_whole(data)
 
 
-def check_whole(src: Path) -> None:
+def check_whole(src: Path) -> bool:
     """Refuse a source image that was cut short or damaged, before the decoder sees it (libjpeg would fill a
     truncated JPEG with grey and libpng would print its complaint to the terminal): a PNG's chunks must all
-    check out; a JPEG must end its last scan with an EOI marker (0xFFD9 cannot occur inside coded data)."""
+    check out; a JPEG must end its last scan with an EOI marker (0xFFD9 cannot occur inside coded data).
+    Returns whether it is a JPEG (read from the bytes already in hand)."""
     try:
         data = src.read_bytes()
     except OSError as e:
@@ -149,6 +150,7 @@ def check_whole(src: Path) -> None:
     elif data[:2] == b"\xff\xd8" and data.rfind(b"\xff\xd9") < data.rfind(b"\xff\xda"):
         raise SourceLayoutError(src, None, "a whole JPEG (an end-of-image marker after its last scan)",
                                 "a truncated file")
+    return data[:2] == b"\xff\xd8"
 
 
 def _png_whole(data: bytes) -> bool:
@@ -164,12 +166,10 @@ def _png_whole(data: bytes) -> bool:
     return False
 
 
-def _decoded_pixels(src: Path, w: int, h: int, size: int) -> int:
+def _decoded_pixels(jpeg: bool, w: int, h: int, size: int) -> int:
     """Pixels the decoder holds for this image: JPEG decodes at 1/f scale (``decode.reduction_factor``)."""
     from lsi_tools.torch.decode import reduction_factor
 
-    with open(src, "rb") as f:
-        jpeg = f.read(2) == b"\xff\xd8"
     f_ = reduction_factor(w, h, size) if jpeg else 1
     return -(-w // f_) * -(-h // f_)
 
@@ -182,8 +182,8 @@ def write_one(job: Job, budget: DecodeBudget | None = None) -> bool:
         return False
     w, h = image_size(src)
     check_pixels(src, w, h)
-    check_whole(src)
-    with budget.hold(_decoded_pixels(src, w, h, size)) if budget is not None else contextlib.nullcontext():
+    jpeg = check_whole(src)
+    with budget.hold(_decoded_pixels(jpeg, w, h, size)) if budget is not None else contextlib.nullcontext():
         try:
             data = render(src, size, turns, wh, camera)
         except cv2.error as e:
