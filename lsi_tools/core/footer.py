@@ -52,10 +52,6 @@ READ_ERRORS = (pa.ArrowException, OSError, MemoryError, ValueError, TypeError, K
                OverflowError, RecursionError)
 
 
-def _refuse(path: Path, expected: str, found: str) -> SourceLayoutError:
-    return SourceLayoutError(path, None, f"a Parquet file with {expected}", found)
-
-
 def check_ends(path: Path) -> tuple[int, int]:
     """The file's size and its footer's, after its magic bytes and footer length are checked (before pyarrow
     parses it)."""
@@ -65,13 +61,13 @@ def check_ends(path: Path) -> tuple[int, int]:
         f.seek(max(0, size - 8))
         tail = f.read(8)
     if size < 12 or head != b"PAR1" or tail[4:] != b"PAR1":
-        raise _refuse(path, "PAR1 at its start and end", f"{size:,} bytes without them")
+        raise pages.refuse(path, "PAR1 at its start and end", f"{size:,} bytes without them")
     footer = struct.unpack("<I", tail[:4])[0]
     if footer + 12 > size:
-        raise _refuse(path, "its footer inside it", f"a footer of {footer:,} bytes in a file of "
+        raise pages.refuse(path, "its footer inside it", f"a footer of {footer:,} bytes in a file of "
                                                                 f"{size:,}")
     if footer > MAX_FOOTER_BYTES:
-        raise _refuse(path, f"a footer of at most {MAX_FOOTER_BYTES:,} bytes", f"{footer:,} bytes")
+        raise pages.refuse(path, f"a footer of at most {MAX_FOOTER_BYTES:,} bytes", f"{footer:,} bytes")
     return size, footer
 
 
@@ -93,7 +89,7 @@ def check_chunk_metadata(path: Path, pf: pq.ParquetFile, size: int, footer: int)
     for i, rg in enumerate(groups if isinstance(groups, list) else []):
         chunks = rg.get(1, []) if isinstance(rg, dict) else None
         if not isinstance(chunks, list) or len(chunks) != leaves:
-            raise _refuse(path, f"row groups of {leaves} column chunks (one per column)",
+            raise pages.refuse(path, f"row groups of {leaves} column chunks (one per column)",
                           f"row group {i}: {len(chunks) if isinstance(chunks, list) else 'none'}")
         for k, chunk in enumerate(chunks):
             meta = chunk.get(3) if isinstance(chunk, dict) else None
@@ -103,7 +99,7 @@ def check_chunk_metadata(path: Path, pf: pq.ParquetFile, size: int, footer: int)
             for fid, want, what in ((2, levels[k][0], "repetition"), (3, levels[k][1], "definition")):
                 got = stats.get(fid, [])
                 if isinstance(got, list) and len(got) not in (0, want + 1):
-                    raise _refuse(path, f"{what} level histograms of {want + 1} count(s)",
+                    raise pages.refuse(path, f"{what} level histograms of {want + 1} count(s)",
                                   f"row group {i} column {schema.column(k).path[:80]!r}: {len(got)}")
 
 
@@ -121,27 +117,27 @@ def _depth(t: pa.DataType) -> int:
 def check_schema(path: Path, pf: pq.ParquetFile) -> None:
     md = pf.metadata
     if md.num_columns > MAX_COLUMNS:
-        raise _refuse(path, f"at most {MAX_COLUMNS} columns", f"{md.num_columns:,} columns")
+        raise pages.refuse(path, f"at most {MAX_COLUMNS} columns", f"{md.num_columns:,} columns")
     for f in pf.schema_arrow:
         if _depth(f.type) > MAX_NESTING:
-            raise _refuse(path, f"columns nested at most {MAX_NESTING} deep", f"column {f.name[:80]!r} deeper")
+            raise pages.refuse(path, f"columns nested at most {MAX_NESTING} deep", f"column {f.name[:80]!r} deeper")
 
 
 def check_rows(path: Path, md: pq.FileMetaData, size: int, max_rows: int | None, max_what: str) -> None:
     n, groups = md.num_rows, md.num_row_groups
     if n < 0 or n > limit("rows"):
-        raise _refuse(path, f"at most {limit('rows'):,} rows", refusal("rows", f"a footer claiming {n:,}"))
+        raise pages.refuse(path, f"at most {limit('rows'):,} rows", refusal("rows", f"a footer claiming {n:,}"))
     if max_rows is not None and n > max_rows:
-        raise _refuse(path, f"at most {max_rows:,} rows ({max_what})", f"a footer claiming {n:,}")
+        raise pages.refuse(path, f"at most {max_rows:,} rows ({max_what})", f"a footer claiming {n:,}")
     per_row = limit("bytes_per_row")
     if n * per_row > size:
-        raise _refuse(path, f"at least {per_row} byte(s) of file per row",
+        raise pages.refuse(path, f"at least {per_row} byte(s) of file per row",
                       refusal("bytes_per_row", f"a footer claiming {n:,} rows in {size:,} bytes"))
     if groups > n + 1:
-        raise _refuse(path, "no more row groups than rows", f"{groups:,} row groups for {n:,} rows")
+        raise pages.refuse(path, "no more row groups than rows", f"{groups:,} row groups for {n:,} rows")
     claimed = [md.row_group(i).num_rows for i in range(groups)]
     if any(r < 0 for r in claimed) or sum(claimed) != n:
-        raise _refuse(path, f"row groups adding up to the footer's {n:,} rows", f"{sum(claimed):,} in {groups}"
+        raise pages.refuse(path, f"row groups adding up to the footer's {n:,} rows", f"{sum(claimed):,} in {groups}"
                                                                               " row groups")
 
 
@@ -154,14 +150,14 @@ def check_chunks(path: Path, md: pq.FileMetaData, size: int) -> None:
             c = rg.column(k)
             comp, unc = c.total_compressed_size, c.total_uncompressed_size
             if comp < 0 or unc < 0 or c.num_values < 0:
-                raise _refuse(path, "column chunk sizes >= 0", f"row group {i} column {c.path_in_schema[:80]!r}: "
+                raise pages.refuse(path, "column chunk sizes >= 0", f"row group {i} column {c.path_in_schema[:80]!r}: "
                                                               f"{comp}, {unc} bytes, {c.num_values} values")
             if unc > EXPANSION_FLOOR and unc > MAX_EXPANSION * max(comp, 1):
-                raise _refuse(path, f"column chunks expanding at most {MAX_EXPANSION}x when decompressed",
+                raise pages.refuse(path, f"column chunks expanding at most {MAX_EXPANSION}x when decompressed",
                               f"row group {i} column {c.path_in_schema[:80]!r}: {comp:,} bytes claiming {unc:,}")
             packed += comp
     if packed > size:
-        raise _refuse(path, "column chunks inside the file", f"{packed:,} bytes of chunks in a file of {size:,}")
+        raise pages.refuse(path, "column chunks inside the file", f"{packed:,} bytes of chunks in a file of {size:,}")
 
 
 def check_footer(path: Path, pf: pq.ParquetFile, size: int, max_rows: int | None = None,

@@ -43,7 +43,8 @@ MAX_HEADER = 16 << 20
 MAX_DEPTH = 16  # structs within structs in a page header (statistics inside a data page header: 3)
 
 
-def _refuse(path: Path, expected: str, found: str) -> SourceLayoutError:
+def refuse(path: Path, expected: str, found: str) -> SourceLayoutError:
+    """The refusal of a Parquet file (footer.py's checks and these share its wording)."""
     return SourceLayoutError(path, None, f"a Parquet file with {expected}", found)
 
 
@@ -259,7 +260,7 @@ def scan_leaves(path: Path, md: pq.FileMetaData, size: int, footer: int, leaves:
                     if coded and not listed[k]:
                         raise PageError(f"{where}: dictionary-encoded pages its footer does not list")
                 except PageError as e:
-                    raise _refuse(path, "page headers agreeing with its footer and with its size", str(e)) from None
+                    raise refuse(path, "page headers agreeing with its footer and with its size", str(e)) from None
                 total += dec
             out.append(total)
     finally:
@@ -279,7 +280,7 @@ def check_budget(path: Path, size: int, spent: int) -> None:
     cap, name = decoded_budget(size)
     if spent > cap:
         what = f"{limit(name)} times its size, at least {BUDGET_FLOOR:,}" if name == "decoded_per_byte" else ""
-        raise _refuse(path, f"columns decoding to at most {cap:,} bytes{f' ({what})' if what else ''}",
+        raise refuse(path, f"columns decoding to at most {cap:,} bytes{f' ({what})' if what else ''}",
                       refusal(name, f"{spent:,} bytes in a file of {size:,}"))
 
 
