@@ -85,10 +85,6 @@ def plain_scalar(path: Path, line: int, text: str) -> Any:
     return int(text) if is_int else float(text)
 
 
-def _refuse_at(path: Path, line: int, expected: str, found: str) -> SourceLayoutError:
-    return SourceLayoutError(path, line, expected, found)
-
-
 def _parser(text: str) -> Any:
     import yaml
 
@@ -113,31 +109,31 @@ def compose(path: Path, text: str) -> Any:
             if kind is ev.DocumentStartEvent:
                 docs += 1
                 if docs > 1:
-                    raise _refuse_at(path, line, "one YAML document", "a second document ('---')")
+                    raise SourceLayoutError(path, line, "one YAML document", "a second document ('---')")
                 continue
             if kind in (ev.StreamStartEvent, ev.StreamEndEvent, ev.DocumentEndEvent):
                 continue
             if kind is ev.AliasEvent:
-                raise _refuse_at(path, line, "values written out (anchors and aliases are not read)",
+                raise SourceLayoutError(path, line, "values written out (anchors and aliases are not read)",
                                  f"the alias *{e.anchor}")
             if kind is ev.MappingEndEvent or kind is ev.SequenceEndEvent:
                 stack.pop()
                 continue
             if e.anchor is not None:
-                raise _refuse_at(path, line, "values written out (anchors and aliases are not read)",
+                raise SourceLayoutError(path, line, "values written out (anchors and aliases are not read)",
                                  f"the anchor &{e.anchor}")
             if e.tag is not None:
-                raise _refuse_at(path, line, "a value without a YAML tag", f"the tag {e.tag}")
+                raise SourceLayoutError(path, line, "a value without a YAML tag", f"the tag {e.tag}")
             budget -= 1
             if budget < 0:
-                raise _refuse_at(path, line, f"a document of at most {limit('yaml_nodes'):,} values",
+                raise SourceLayoutError(path, line, f"a document of at most {limit('yaml_nodes'):,} values",
                                  refusal("yaml_nodes", "more"))
             if kind is ev.ScalarEvent:
                 value = plain_scalar(path, line, e.value) if e.implicit[0] else e.value
                 is_plain = bool(e.implicit[0])
             else:
                 if len(stack) >= cap:
-                    raise _refuse_at(path, line, f"a document nested at most {cap} levels deep",
+                    raise SourceLayoutError(path, line, f"a document nested at most {cap} levels deep",
                                      refusal("depth", "deeper nesting"))
                 value = _Map() if kind is ev.MappingStartEvent else _Seq()
                 value.line, value.lines = line, ({} if kind is ev.MappingStartEvent else [])
@@ -161,11 +157,11 @@ def _attach(path: Path, top: list[Any], value: Any, line: int, scalar: bool, pla
         c.lines.append(line)
     elif top[1] is _NO_KEY:
         if not scalar:
-            raise _refuse_at(path, line, "a plain key (a string or a number)", "a mapping or list as a key")
+            raise SourceLayoutError(path, line, "a plain key (a string or a number)", "a mapping or list as a key")
         if plain and value == "<<":
-            raise _refuse_at(path, line, "values written out (merge keys '<<' are not read)", "the merge key <<")
+            raise SourceLayoutError(path, line, "values written out (merge keys '<<' are not read)", "the merge key <<")
         if value in c.lines:
-            raise _refuse_at(path, line, "each key once in a mapping",
+            raise SourceLayoutError(path, line, "each key once in a mapping",
                              f"{str(value)[:60]!r} again (first at line {c.lines[value]})")
         c.lines[value] = line
         top[1], top[2] = value, line
